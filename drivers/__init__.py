@@ -1,0 +1,1 @@
+"""wheelassist drivers: CAN bus access, the DBC codec with E2E protection, the simulated WHILL."""
