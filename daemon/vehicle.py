@@ -12,16 +12,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from daemon.command import Command
+from daemon.params import param
 
 
 @dataclass(frozen=True, slots=True)
 class Vehicle:
     """Chair geometry. WHILL Model C defaults: track 0.5 m, wheel radius 0.133 m."""
 
-    track_m: float = 0.5
-    wheel_radius_m: float = 0.133
-    left_radius_multiplier: float = 1.0
-    right_radius_multiplier: float = 1.0
+    track_m: float = param(
+        0.5, unit="m", lo=0.2, hi=1.5, doc="distance between the drive wheels' contact points (l)"
+    )
+    wheel_radius_m: float = param(
+        0.133, unit="m", lo=0.05, hi=0.5, doc="nominal drive wheel radius (R, R_v in the paper)"
+    )
+    left_radius_multiplier: float = param(
+        1.0, lo=0.8, hi=1.2, doc="calibration: effective left radius / nominal radius"
+    )
+    right_radius_multiplier: float = param(
+        1.0, lo=0.8, hi=1.2, doc="calibration: effective right radius / nominal radius"
+    )
+    motor_time_constant_s: float = param(
+        0.1, unit="s", lo=0.005, hi=1.0, doc="first-order time constant of the wheel motors"
+    )
 
     @property
     def left_radius_m(self) -> float:

@@ -1,0 +1,230 @@
+"""The fault table: one bit of `AssistStatus.FaultBits` per fault kind.
+
+Two kinds (daemon issue):
+- *latching* faults start a controlled stop (controller-notes.md choice 5) and clear only when
+  the stick has been seen in neutral after the cause went away;
+- *degrading* faults keep the chair driving in a reduced mode and clear by themselves.
+
+Each row also names the fault-injection case of ``wheelassist sim --fault`` that exercises it;
+``docs/faults.md`` is generated from this table, so the table is the single definition.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+
+class Kind(enum.StrEnum):
+    LATCHING = "latching"
+    DEGRADING = "degrading"
+
+
+@dataclass(frozen=True, slots=True)
+class FaultInfo:
+    bit: int
+    kind: Kind
+    meaning: str
+    response: str
+    injected_by: tuple[str, ...]
+
+
+class Fault(enum.IntEnum):
+    """Fault codes; the value is the bit number in `FaultBits`."""
+
+    STARTUP_NOT_NEUTRAL = 0
+    JOYSTICK_STALE = 1
+    JOYSTICK_MISMATCH = 2
+    ENCODER_STALE = 3
+    JOYSTICK_E2E_BURST = 4
+    ENCODER_E2E_BURST = 5
+    MOTOR_MISMATCH = 6
+    ENCODER_IMPLAUSIBLE = 7
+    CHAIR_STATUS_STALE = 8
+    CHAIR_SAFE_STATE = 9
+    NON_FINITE = 10
+    BUS_LOSS = 11
+    TILT_SEVERE = 12
+    IMU_STALE = 16
+    IMU_STUCK = 17
+    IMU_SATURATED = 18
+    IMU_DISAGREE = 19
+    FRAMES_REJECTED = 20
+    LOW_BATTERY = 21
+    TILT = 22
+
+    @property
+    def mask(self) -> int:
+        return 1 << int(self)
+
+    @property
+    def info(self) -> FaultInfo:
+        return TABLE[self]
+
+    @property
+    def latching(self) -> bool:
+        return TABLE[self].kind is Kind.LATCHING
+
+
+_STOP = "controlled stop, Enable=0; clears after the stick is seen in neutral"
+_E2E = ("bad-crc", "repeated-counter", "wrong-sequence", "wrong-dlc", "out-of-range")
+
+TABLE: dict[Fault, FaultInfo] = {
+    Fault.STARTUP_NOT_NEUTRAL: FaultInfo(
+        0,
+        Kind.LATCHING,
+        "start-up (or re-arm) before the stick has been seen in neutral",
+        "no motion until the stick is neutral",
+        ("start-deflected", "responder-restart"),
+    ),
+    Fault.JOYSTICK_STALE: FaultInfo(
+        1,
+        Kind.LATCHING,
+        "no valid Joystick frame for timing.joystick_timeout_ms",
+        _STOP,
+        ("joystick-dropout",),
+    ),
+    Fault.JOYSTICK_MISMATCH: FaultInfo(
+        2,
+        Kind.LATCHING,
+        "Joystick redundant channels disagree (ForwardInv != -Forward)",
+        _STOP,
+        ("joystick-channel-mismatch",),
+    ),
+    Fault.ENCODER_STALE: FaultInfo(
+        3,
+        Kind.LATCHING,
+        "no valid WheelEncoders frame for timing.encoder_timeout_ms",
+        _STOP,
+        ("encoder-dropout",),
+    ),
+    Fault.JOYSTICK_E2E_BURST: FaultInfo(
+        4,
+        Kind.LATCHING,
+        "Joystick frames rejected (CRC, counter, DLC, range) for longer than its timeout",
+        _STOP,
+        tuple(f"{c}:Joystick" for c in _E2E),
+    ),
+    Fault.ENCODER_E2E_BURST: FaultInfo(
+        5,
+        Kind.LATCHING,
+        "WheelEncoders frames rejected for longer than its timeout",
+        _STOP,
+        tuple(f"{c}:WheelEncoders" for c in _E2E),
+    ),
+    Fault.MOTOR_MISMATCH: FaultInfo(
+        6,
+        Kind.LATCHING,
+        "measured wheel speed off the command beyond monitor.motor_mismatch_radps "
+        "for monitor.motor_mismatch_ms",
+        _STOP,
+        ("motor-mismatch",),
+    ),
+    Fault.ENCODER_IMPLAUSIBLE: FaultInfo(
+        7,
+        Kind.LATCHING,
+        "encoder angle step implies a wheel speed no wheel can reach",
+        _STOP,
+        ("encoder-jump",),
+    ),
+    Fault.CHAIR_STATUS_STALE: FaultInfo(
+        8,
+        Kind.LATCHING,
+        "no valid ChairStatus for timing.chair_status_timeout_ms",
+        _STOP,
+        ("chair-status-dropout",),
+    ),
+    Fault.CHAIR_SAFE_STATE: FaultInfo(
+        9,
+        Kind.LATCHING,
+        "the motor controller reports SafeState (it braked on its own, or rebooted)",
+        _STOP + "; re-arms the motor controller with Enable=0 and zero speed",
+        ("bad-command-frames", "daemon-stall", "responder-restart"),
+    ),
+    Fault.NON_FINITE: FaultInfo(
+        10,
+        Kind.LATCHING,
+        "a NaN or infinity reached the controller or the gate",
+        _STOP,
+        ("tick-fuzz",),
+    ),
+    Fault.BUS_LOSS: FaultInfo(
+        11,
+        Kind.LATCHING,
+        "interface down, bus-off or send errors",
+        _STOP + "; reopen with backoff",
+        ("bus-off", "interface-down"),
+    ),
+    Fault.TILT_SEVERE: FaultInfo(
+        12,
+        Kind.LATCHING,
+        "tilt beyond monitor.tilt_stop_deg",
+        _STOP,
+        ("tilt-severe",),
+    ),
+    Fault.IMU_STALE: FaultInfo(
+        16,
+        Kind.DEGRADING,
+        "no valid ImuGyro for timing.imu_timeout_ms",
+        "odometry-only heading, heading hold off",
+        ("imu-dropout",),
+    ),
+    Fault.IMU_STUCK: FaultInfo(
+        17,
+        Kind.DEGRADING,
+        "gyro reading frozen while the wheels turn",
+        "odometry-only heading, heading hold off",
+        ("imu-stuck",),
+    ),
+    Fault.IMU_SATURATED: FaultInfo(
+        18,
+        Kind.DEGRADING,
+        "gyro at or beyond monitor.imu_saturation_radps",
+        "odometry-only heading, heading hold off",
+        ("imu-saturated",),
+    ),
+    Fault.IMU_DISAGREE: FaultInfo(
+        19,
+        Kind.DEGRADING,
+        "gyro yaw rate disagrees with odometry (e.g. a bias step)",
+        "odometry-only heading, heading hold off",
+        ("gyro-bias-step",),
+    ),
+    Fault.FRAMES_REJECTED: FaultInfo(
+        20,
+        Kind.DEGRADING,
+        "isolated frames rejected in the last second (counted by reason)",
+        "frames dropped, driving continues",
+        (*_E2E, "garbage-flood"),
+    ),
+    Fault.LOW_BATTERY: FaultInfo(
+        21,
+        Kind.DEGRADING,
+        "battery at or below monitor.low_battery_percent",
+        "profiles.low_battery profile forced",
+        ("low-battery",),
+    ),
+    Fault.TILT: FaultInfo(
+        22,
+        Kind.DEGRADING,
+        "tilt beyond monitor.tilt_reduce_deg",
+        "speed scaled by monitor.tilt_reduce_scale",
+        ("tilt",),
+    ),
+}
+
+
+def bits(faults: frozenset[Fault] | set[Fault]) -> int:
+    """`FaultBits` value for a set of active faults."""
+    out = 0
+    for f in faults:
+        out |= f.mask
+    return out
+
+
+def from_bits(value: int) -> frozenset[Fault]:
+    return frozenset(f for f in Fault if value & f.mask)
+
+
+LATCHING: frozenset[Fault] = frozenset(f for f in Fault if f.latching)
+DEGRADING: frozenset[Fault] = frozenset(f for f in Fault if not f.latching)
