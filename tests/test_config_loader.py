@@ -1,4 +1,4 @@
-"""The generic loader: every refusal names its key and range; overrides go through the same checks."""
+"""The generic loader: refusals name their key and range; overrides pass the same checks."""
 
 from __future__ import annotations
 
@@ -109,7 +109,7 @@ def test_bad_overrides(override: str, fragment: str) -> None:
 def test_read_yaml_errors_name_the_file(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("timing: [\n")
-    with pytest.raises(ConfigError, match="bad.yaml: not valid YAML"):
+    with pytest.raises(ConfigError, match=r"bad\.yaml: not valid YAML"):
         read_yaml(bad)
     lst = tmp_path / "list.yaml"
     lst.write_text("- 1\n- 2\n")

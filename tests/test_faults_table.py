@@ -11,7 +11,7 @@ def test_every_fault_has_a_row_whose_bit_matches() -> None:
 
 def test_kinds_partition() -> None:
     assert LATCHING.isdisjoint(DEGRADING)
-    assert LATCHING | DEGRADING == set(Fault)
+    assert set(Fault) == LATCHING | DEGRADING
     assert Fault.JOYSTICK_STALE in LATCHING and Fault.IMU_STALE in DEGRADING
     assert TABLE[Fault.TILT_SEVERE].kind is Kind.LATCHING
     assert TABLE[Fault.TILT].kind is Kind.DEGRADING

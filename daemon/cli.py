@@ -1,0 +1,134 @@
+"""The ``wheelassist`` command line: one console script, one subcommand per job.
+
+Exit codes (documented in the README):
+  0  success (the service stopped cleanly after SIGTERM/SIGINT, a check passed, ...)
+  1  runtime failure (the job could not complete: e.g. a replay mismatch with --compare)
+  2  usage or configuration error (bad flag, unknown key, out-of-range value, unreadable file)
+  3  the CAN bus could not be opened at start
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from daemon import __version__
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_CONFIG = 2
+EXIT_BUS = 3
+
+Handler = Callable[[argparse.Namespace], int]
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE", help="YAML config (default: config/default.yaml)")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one config key, e.g. --set controller.n=3 (repeatable)",
+    )
+
+
+def _cmd_check_config(args: argparse.Namespace) -> int:
+    from daemon.settings import load_config
+
+    cfg = load_config(args.file, args.overrides)
+    print(f"{args.file}: ok (preset {cfg.controller.preset}, n = {cfg.controller.params.n:g})")
+    return EXIT_OK
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from daemon.service import main as service_main
+
+    return service_main(args)
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    from daemon.simcli import main as sim_main
+
+    return sim_main(args)
+
+
+def _cmd_responder(args: argparse.Namespace) -> int:
+    from drivers.whill_sim.runner import main as responder_main
+
+    return responder_main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wheelassist",
+        description="Assistive-drive daemon for differential-drive wheelchairs over CAN.",
+        epilog="Exit codes: 0 ok, 1 failure, 2 usage/config error, 3 bus could not be opened.",
+    )
+    parser.add_argument("--version", action="version", version=f"wheelassist {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("run", help="run the service on the configured CAN bus")
+    _add_config_args(p)
+    p.set_defaults(handler=_cmd_run)
+
+    p = sub.add_parser(
+        "sim", help="drive the simulated WHILL along a route (the embedded default demo)"
+    )
+    _add_config_args(p)
+    p.add_argument("--route", default="viviani", choices=("viviani", "spiral"))
+    p.add_argument("--route-file", metavar="CSV", help="waypoints, header x_m,y_m")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
+    p.add_argument("--no-assist", action="store_true", help="user-only driving (n = 1)")
+    p.add_argument("--realtime", action="store_true", help="pace the simulation in real time")
+    p.add_argument("--log", metavar="FILE", help="record every frame (.blf .asc .log .csv)")
+    p.add_argument("--summary-json", metavar="FILE", help="write the summary as JSON")
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="NAME@SECONDS[:DURATION]",
+        help="inject a fault mid-drive (repeatable)",
+    )
+    p.add_argument("--seed", type=int, default=1, help="noise seed of the simulated chair")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.set_defaults(handler=_cmd_sim)
+
+    p = sub.add_parser("check-config", help="validate a config file and exit")
+    p.add_argument("file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.set_defaults(handler=_cmd_check_config)
+
+    p = sub.add_parser("responder", help="run the simulated WHILL on a real bus (vcan0, can0)")
+    _add_config_args(p)
+    p.add_argument("--interface", default=None, help="python-can interface (default: config)")
+    p.add_argument("--channel", default=None, help="channel, e.g. vcan0")
+    p.add_argument("--route", default="viviani", choices=("viviani", "spiral", "none"))
+    p.add_argument("--script", metavar="CSV", help="scripted joystick trace t_s,forward,side")
+    p.add_argument("--duration", type=float, metavar="S")
+    p.add_argument("--summary-json", metavar="FILE")
+    p.add_argument("--seed", type=int, default=1)
+    p.set_defaults(handler=_cmd_responder)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler: Handler = args.handler
+    from daemon.config import ConfigError
+
+    try:
+        return handler(args)
+    except ConfigError as err:
+        for problem in err.problems:
+            print(f"wheelassist: config: {problem}", file=sys.stderr)
+        return EXIT_CONFIG
+    except KeyboardInterrupt:
+        return EXIT_FAILURE
+
+
+if __name__ == "__main__":
+    sys.exit(main())
