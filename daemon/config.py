@@ -38,10 +38,10 @@ def _is_dataclass_type(tp: Any) -> bool:
 def _describe_range(lo: float | None, hi: float | None, unit: str) -> str:
     lo_s = "-inf" if lo is None else f"{lo:g}"
     hi_s = "inf" if hi is None else f"{hi:g}"
-    return f"[{lo_s}, {hi_s}]" + (f" {unit}" if unit else "")
+    return f"[{lo_s}, {hi_s}]" + (f" {unit}" if unit not in ("", "1") else "")
 
 
-def _check_scalar(value: Any, tp: Any, field: dataclasses.Field[Any], key: str) -> list[str]:
+def check_scalar(value: Any, tp: Any, field: dataclasses.Field[Any], key: str) -> list[str]:
     spec = spec_of(field)
     if tp is bool:
         return [] if isinstance(value, bool) else [f"{key}: expected true or false, got {value!r}"]
@@ -99,7 +99,7 @@ def build(cls: type[T], data: Any, prefix: str, problems: list[str]) -> T | None
         elif typing.get_origin(tp) is tuple:
             kwargs[name] = _build_tuple(tp, value, key, problems)
         else:
-            found = _check_scalar(value, tp, field, key)
+            found = check_scalar(value, tp, field, key)
             problems.extend(found)
             if not found:
                 kwargs[name] = float(value) if tp is float else value

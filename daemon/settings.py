@@ -1,0 +1,287 @@
+"""The whole configuration: sections, cross-field rules, and ``load_config``.
+
+Sections (``config/default.yaml`` documents every key; ``wheelassist check-config`` runs this
+validation alone):
+
+- ``vehicle``    geometry (``daemon.vehicle.Vehicle``)
+- ``controller`` ``preset`` (``paper`` | ``default``), any of the paper's parameters
+                 (``daemon.controller.ControllerParams``: R_v, mu_r, sigma, T, lambda_t, v_m, n)
+                 and of the controller layer (``ControllerConfig``), plus ``assist_at_start``
+- ``limits``     the hard envelope (``daemon.safety.Limits``)
+- ``estimator``  ``daemon.estimator.EstimatorParams``
+- ``profiles``, ``timing``, ``monitor``, ``recording``: ``daemon.sections``
+- ``bus``        ``drivers.bus.BusConfig``
+
+A preset fixes the controller's parameters and layer switches; keys given beside it override
+single values. Everything is refused with exit status 2 and a message naming the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from daemon.config import ConfigError, apply_overrides, build, check_scalar, read_yaml
+from daemon.controller import PRESETS, ControllerConfig, ControllerParams, preset
+from daemon.estimator import EstimatorParams
+from daemon.safety import Limits, check_consistency
+from daemon.sections import Monitor, Profiles, Recording, Timing
+from daemon.tick import Settings
+from daemon.vehicle import Vehicle
+from drivers.bus import BusConfig
+
+REPO_CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+DEFAULT_CONFIG_PATH = REPO_CONFIG_DIR / "default.yaml"
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerSection:
+    preset: str
+    params: ControllerParams
+    config: ControllerConfig
+    assist_at_start: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    vehicle: Vehicle = field(default_factory=Vehicle)
+    controller: ControllerSection = field(
+        default_factory=lambda: ControllerSection("default", *preset("default"))
+    )
+    limits: Limits = field(default_factory=Limits)
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    profiles: Profiles = field(default_factory=Profiles)
+    timing: Timing = field(default_factory=Timing)
+    monitor: Monitor = field(default_factory=Monitor)
+    recording: Recording = field(default_factory=Recording)
+    bus: BusConfig = field(default_factory=BusConfig)
+
+    def tick_settings(self) -> Settings:
+        return Settings(
+            vehicle=self.vehicle,
+            controller_params=self.controller.params,
+            controller_config=self.controller.config,
+            limits=self.limits,
+            timing=self.timing,
+            monitor=self.monitor,
+            profiles=self.profiles,
+            estimator=self.estimator,
+            assist_at_start=self.controller.assist_at_start,
+        )
+
+
+_PLAIN_SECTIONS: dict[str, type[Any]] = {
+    "vehicle": Vehicle,
+    "limits": Limits,
+    "estimator": EstimatorParams,
+    "profiles": Profiles,
+    "timing": Timing,
+    "monitor": Monitor,
+    "recording": Recording,
+    "bus": BusConfig,
+}
+SECTIONS = ("vehicle", "controller", *[k for k in _PLAIN_SECTIONS if k != "vehicle"])
+
+
+def _fields(cls: type[Any]) -> dict[str, dataclasses.Field[Any]]:
+    return {f.name: f for f in dataclasses.fields(cls)}
+
+
+def _build_controller(data: Any, problems: list[str]) -> ControllerSection | None:
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        problems.append("controller: expected a mapping")
+        return None
+    name = data.get("preset", "default")
+    if name not in PRESETS:
+        problems.append(f"controller.preset: {name!r} is not one of {', '.join(PRESETS)}")
+        return None
+    base_params, base_config = preset(name)
+    p_fields, c_fields = _fields(ControllerParams), _fields(ControllerConfig)
+    p_hints = typing.get_type_hints(ControllerParams)
+    c_hints = typing.get_type_hints(ControllerConfig)
+    p_over: dict[str, Any] = {}
+    c_over: dict[str, Any] = {}
+    assist_at_start = True
+    before = len(problems)
+    for key, value in data.items():
+        dotted = f"controller.{key}"
+        if key == "preset":
+            continue
+        if key == "assist_at_start":
+            if isinstance(value, bool):
+                assist_at_start = value
+            else:
+                problems.append(f"{dotted}: expected true or false, got {value!r}")
+        elif key in p_fields:
+            found = check_scalar(value, p_hints[key], p_fields[key], dotted)
+            problems.extend(found)
+            if not found:
+                p_over[key] = float(value)
+        elif key in c_fields:
+            found = check_scalar(value, c_hints[key], c_fields[key], dotted)
+            problems.extend(found)
+            if not found:
+                c_over[key] = float(value) if c_hints[key] is float else value
+        else:
+            allowed = ", ".join(["preset", "assist_at_start", *sorted(p_fields), *sorted(c_fields)])
+            problems.append(f"{dotted}: unknown key (allowed: {allowed})")
+    if len(problems) > before:
+        return None
+    try:
+        params = dataclasses.replace(base_params, **p_over)
+        config = dataclasses.replace(base_config, **c_over)
+    except ValueError as exc:  # the dataclasses' own cross-checks
+        problems.append(f"controller: {exc}")
+        return None
+    return ControllerSection(name, params, config, assist_at_start)
+
+
+def _cross_checks(cfg: Config) -> list[str]:
+    problems = [f"limits: {p}" for p in check_consistency(cfg.limits)]
+    levels = len(cfg.profiles.levels)
+    if levels > 16:
+        problems.append(f"profiles.levels: {levels} profiles, at most 16 (Profile is a uint4)")
+    for key in ("active", "low_battery"):
+        index = getattr(cfg.profiles, key)
+        if index >= levels:
+            problems.append(
+                f"profiles.{key}: {index} is out of range, allowed [0, {levels - 1}]"
+                f" (there are {levels} profiles)"
+            )
+    mon = cfg.monitor
+    if not mon.tilt_reduce_deg < mon.tilt_stop_deg:
+        problems.append(
+            f"monitor.tilt_reduce_deg ({mon.tilt_reduce_deg:g}) must be below "
+            f"monitor.tilt_stop_deg ({mon.tilt_stop_deg:g})"
+        )
+    veh, lim = cfg.vehicle, cfg.limits
+    smallest_radius_m = veh.wheel_radius_m * min(
+        veh.left_radius_multiplier, veh.right_radius_multiplier
+    )
+    if lim.max_wheel_rim_mps / smallest_radius_m > 32.767:
+        problems.append(
+            f"limits.max_wheel_rim_mps ({lim.max_wheel_rim_mps:g}) on a "
+            f"{smallest_radius_m:g} m wheel exceeds 32.767 rad/s, the most WheelCommand can carry"
+        )
+    tm = cfg.timing
+    if tm.status_hz > tm.tick_hz:
+        problems.append(
+            f"timing.status_hz ({tm.status_hz:g}) must not exceed timing.tick_hz ({tm.tick_hz:g})"
+        )
+    return problems
+
+
+def config_from_document(doc: Mapping[str, Any]) -> Config:
+    """Validate a raw document (a parsed YAML mapping) into a Config, or raise ConfigError."""
+    problems: list[str] = []
+    for key in doc:
+        if key not in SECTIONS:
+            problems.append(f"{key}: unknown section (allowed: {', '.join(SECTIONS)})")
+    kwargs: dict[str, Any] = {}
+    for name, cls in _PLAIN_SECTIONS.items():
+        if name in doc:
+            kwargs[name] = build(cls, doc[name], name, problems)
+    if "controller" in doc:
+        kwargs["controller"] = _build_controller(doc["controller"], problems)
+    if problems:
+        raise ConfigError(problems)
+    cfg = Config(**kwargs)
+    cross = _cross_checks(cfg)
+    if cross:
+        raise ConfigError(cross)
+    return cfg
+
+
+def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
+    """Read, override (``--set dotted.key=value``) and validate a config file."""
+    doc = read_yaml(Path(path)) if path is not None else read_yaml(DEFAULT_CONFIG_PATH)
+    return config_from_document(apply_overrides(doc, overrides))
+
+
+__all__ = ["Config", "ConfigError", "ControllerSection", "config_from_document", "load_config"]
+
+
+def _yaml_scalar(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(round(value, 6))
+    if isinstance(value, str):
+        return f'"{value}"'
+    return str(value)
+
+
+def _emit_dataclass(obj: Any, indent: str, lines: list[str]) -> None:
+    from daemon.params import spec_of
+
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        spec = spec_of(f)
+        if dataclasses.is_dataclass(value):
+            lines.append(f"{indent}{f.name}:")
+            _emit_dataclass(value, indent + "  ", lines)
+            continue
+        if isinstance(value, tuple):
+            lines.append(f"{indent}{f.name}:")
+            for item in value:
+                sub: list[str] = []
+                _emit_dataclass(item, indent + "    ", sub)
+                sub[0] = indent + "  - " + sub[0].lstrip()
+                lines.extend(sub)
+            continue
+        comment = ""
+        if spec is not None:
+            rng = ""
+            if spec.choices:
+                rng = " | ".join(spec.choices)
+            elif spec.lo is not None or spec.hi is not None:
+                rng = (
+                    f"[{spec.lo:g}, {spec.hi:g}]"
+                    if spec.lo is not None and spec.hi is not None
+                    else ""
+                )
+            unit = f" {spec.unit}" if spec.unit not in ("", "1") else ""
+            comment = f"  # {spec.doc}" + (f"; {rng}{unit}" if rng else "")
+        lines.append(f"{indent}{f.name}: {_yaml_scalar(value)}{comment}")
+
+
+def default_yaml() -> str:
+    """The shipped ``config/default.yaml``, generated from the declarations (see the test)."""
+    cfg = Config()
+    lines = [
+        "# wheelassist configuration. Generated from the parameter declarations by",
+        "#   python -m daemon.settings > config/default.yaml",
+        "# Every key is optional (its default is shown); ranges are enforced at load.",
+        "# Override any key on the command line with --set section.key=value.",
+        "",
+    ]
+    for name in SECTIONS:
+        if name == "controller":
+            sec = cfg.controller
+            lines.append("controller:")
+            lines.append('  preset: "default"  # paper | default: the base parameter set')
+            lines.append(
+                "  assist_at_start: true  # assistance engaged at power-up (button bit 0 toggles)"
+            )
+            # Commented out: the preset sets them; a key given here overrides its value.
+            lines.append("  # The paper's parameters (daemon.controller.ControllerParams),")
+            lines.append("  # shown with the default preset's values; uncomment to override:")
+            sub: list[str] = []
+            _emit_dataclass(sec.params, "  ", sub)
+            _emit_dataclass(sec.config, "  ", sub)
+            lines.extend("  # " + line.lstrip() for line in sub)
+        else:
+            lines.append(f"{name}:")
+            _emit_dataclass(getattr(cfg, name), "  ", lines)
+        lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(default_yaml(), end="")

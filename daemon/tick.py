@@ -1,0 +1,610 @@
+"""The whole decision of one control tick: ``tick(state, inputs, now_us) -> TickOutput``.
+
+The service's asyncio loop, the one-process simulator and log replay all call this one
+function; the loop only feeds it the frames that arrived since the last tick (already checked
+and decoded by ``drivers.codec.Receiver``) and sends what it returns. It does no I/O and reads
+no clock: ``now_us`` comes in, and only differences of timestamps are ever used, so a log
+shifted in time replays to the same bits.
+
+``DaemonState`` is owned by the caller and updated in place (a deliberate exception to the
+frozen-state style of the pure layers: it is touched 100 times a second and holds a dozen
+timers); ``tick`` is deterministic: the same state and inputs give the same output.
+
+Pipeline per tick:
+  1. ingest the frames in arrival order: joystick (buttons on rising edges), encoders and gyro
+     into the estimator, accelerometer (tilt), measured wheel speeds, chair status, rejections;
+  2. judge every fault condition of ``daemon.faults.TABLE``; latch the latching ones (they
+     clear only once their cause is gone *and* the stick has been seen neutral afterwards);
+  3. limits of the active profile, reduced on low battery and tilt (``safety.scale_limits``);
+  4. the command: a controlled stop (``safety.controlled_stop_step``) while any latching fault,
+     start-up, a shutdown or a centred stick calls for one, else the controller's target
+     (``controller.controller_step``) through the gate (``safety.gate``); Enable = 0 (brake and
+     hold) once a stop has reached zero;
+  5. the independent envelope check (``safety.monitor_step``) on the command actually sent;
+  6. the 10 Hz ``AssistStatus``/``AssistState`` values when due.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from daemon import estimator as est
+from daemon.command import STOP, Command
+from daemon.controller import (
+    ControllerConfig,
+    ControllerParams,
+    ControllerState,
+    controller_step,
+    wrap_angle_rad,
+)
+from daemon.faults import LATCHING, Fault, bits
+from daemon.safety import (
+    EnvelopeLimit,
+    GateResult,
+    GateState,
+    Limits,
+    MonitorState,
+    Violation,
+    controlled_stop_step,
+    gate,
+    monitor_step,
+    scale_limits,
+)
+from daemon.sections import Monitor, Profiles, Timing
+from daemon.vehicle import Vehicle
+from drivers.codec import Decoded, Rejected, RejectReason
+
+GRAVITY_MPS2 = 9.80665
+# A rejection counts towards FRAMES_REJECTED (degrading) for this long after it happened.
+REJECT_WINDOW_US = 1_000_000
+# The accelerometer is low-passed before tilt is judged, so a bump or a hard stop is not a slope.
+TILT_FILTER_TAU_S = 0.5
+# Latching faults are judged on the stick being neutral, but a stick seen neutral only for a
+# single frame by chance in a noisy hand is still neutral: the rule is the user's intent to stop.
+BUTTON_ASSIST = 0x01
+BUTTON_PROFILE = 0x02
+
+
+class Mode(enum.IntEnum):
+    """``AssistStatus.Mode``."""
+
+    WAITING_NEUTRAL = 0
+    ASSIST = 1
+    USER_ONLY = 2
+    STOPPING = 3
+    FAULT = 4
+
+
+@dataclass(frozen=True, slots=True)
+class Settings:
+    """Everything ``tick`` needs from the configuration, validated before it gets here."""
+
+    vehicle: Vehicle
+    controller_params: ControllerParams
+    controller_config: ControllerConfig
+    limits: Limits
+    timing: Timing
+    monitor: Monitor
+    profiles: Profiles
+    estimator: est.EstimatorParams
+    assist_at_start: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class Reload:
+    """A live change (SIGHUP): only the reliance n and the profile change without a restart."""
+
+    n: float | None = None
+    profile: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class TickInputs:
+    events: Sequence[Decoded | Rejected] = ()
+    bus_ok: bool = True
+    reload: Reload | None = None
+    shutdown: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class TickOutput:
+    """What the loop sends and reports. Wheel speeds are rad/s of each wheel."""
+
+    left_radps: float
+    right_radps: float
+    enable: bool
+    command: Command
+    mode: Mode
+    fault_bits: int
+    raised: tuple[Fault, ...]
+    cleared: tuple[Fault, ...]
+    clips: frozenset[EnvelopeLimit]
+    violations: tuple[Violation, ...]
+    status_due: bool
+    stopping: bool
+    shutdown_done: bool
+    estimate: est.Estimate
+    profile: int
+    n: float
+
+    def assist_status(self) -> dict[str, float]:
+        return {
+            "Mode": int(self.mode),
+            "Profile": self.profile,
+            "Reliance": round(self.n * 10.0) / 10.0,
+            "FaultBits": self.fault_bits,
+        }
+
+    def assist_state(self) -> dict[str, float]:
+        e = self.estimate
+        return {
+            "Speed": _clamp(e.speed_mps, -32.767, 32.767),
+            "Heading": wrap_angle_rad(e.yaw_rad),
+            "YawRate": _clamp(e.yaw_rate_radps, -32.767, 32.767),
+        }
+
+
+@dataclass(slots=True)
+class _Joystick:
+    forward: float
+    side: float
+    buttons: int
+    t_us: int
+
+
+@dataclass(slots=True)
+class DaemonState:
+    """Mutable state carried between ticks (see the module docstring)."""
+
+    settings: Settings
+    estimator: est.EstimatorState
+    controller: ControllerState = field(default_factory=lambda: ControllerState(None, STOP))
+    gate: GateState = field(default_factory=GateState)
+    monitor: MonitorState = field(default_factory=MonitorState)
+    n: float = 1.0
+    profile: int = 0
+    assist_on: bool = True
+    last_tick_us: int | None = None
+    joystick: _Joystick | None = None
+    buttons_prev: int = 0
+    chair_t_us: int | None = None
+    chair_safe_state: bool = False
+    battery_percent: float = 100.0
+    measured_left_radps: float = 0.0
+    measured_right_radps: float = 0.0
+    measured_t_us: int | None = None
+    expected_left_radps: float = 0.0
+    expected_right_radps: float = 0.0
+    last_enable: bool = False
+    mismatch_since_us: int | None = None
+    accel_filtered: tuple[float, float, float] | None = None
+    accel_t_us: int | None = None
+    gyro_last_xyz: tuple[float, float, float] | None = None
+    gyro_same_since_us: int | None = None
+    gyro_saturated_t_us: int | None = None
+    disagree_since_us: int | None = None
+    last_reject_us: dict[str, int] = field(default_factory=dict)
+    last_any_reject_us: int | None = None
+    joystick_mismatch_us: int | None = None
+    encoder_jump_us: int | None = None
+    latched: dict[Fault, int | None] = field(default_factory=dict)
+    degraded: frozenset[Fault] = frozenset()
+    started_us: int | None = None
+    next_status_us: int | None = None
+    stopping: bool = False
+    envelope_clips: int = 0
+    limit_violations: int = 0
+    ticks: int = 0
+    _limits_key: tuple[int, bool, bool] | None = None
+    _limits: Limits | None = None
+
+
+def initial_state(settings: Settings) -> DaemonState:
+    """A daemon at power-up: start-up latched (no motion before the stick is seen neutral)."""
+    profiles = settings.profiles
+    state = DaemonState(
+        settings=settings,
+        estimator=est.initial_state(settings.estimator),
+        n=settings.controller_params.n,
+        profile=min(profiles.active, len(profiles.levels) - 1),
+        assist_on=settings.assist_at_start,
+    )
+    state.latched[Fault.STARTUP_NOT_NEUTRAL] = None
+    return state
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return min(max(x, lo), hi) if math.isfinite(x) else 0.0
+
+
+def _age_us(now_us: int, t_us: int | None) -> int | None:
+    return None if t_us is None else now_us - t_us
+
+
+# --------------------------------------------------------------------------- 1. ingest
+
+
+def _ingest(state: DaemonState, ev: Decoded | Rejected) -> None:
+    if isinstance(ev, Rejected):
+        _ingest_rejection(state, ev)
+        return
+    name, v, t = ev.name, ev.values, ev.t_us
+    s = state.settings
+    if name == "Joystick":
+        state.joystick = _Joystick(v["Forward"], v["Side"], int(v["Buttons"]), t)
+    elif name == "WheelEncoders":
+        up = est.on_encoders(
+            state.estimator, v["LeftAngle"], v["RightAngle"], t, s.vehicle, s.estimator
+        )
+        state.estimator = up.state
+        if up.status is est.SampleStatus.IMPLAUSIBLE_JUMP:
+            state.encoder_jump_us = t
+    elif name == "ImuGyro":
+        _ingest_gyro(state, (v["GyroX"], v["GyroY"], v["GyroZ"]), t)
+    elif name == "ImuAccel":
+        _ingest_accel(state, (v["AccelX"], v["AccelY"], v["AccelZ"]), t)
+    elif name == "WheelSpeeds":
+        state.measured_left_radps = v["LeftSpeed"]
+        state.measured_right_radps = v["RightSpeed"]
+        state.measured_t_us = t
+    elif name == "ChairStatus":
+        state.chair_t_us = t
+        state.chair_safe_state = bool(v["SafeState"])
+        state.battery_percent = v["BatteryPercent"]
+
+
+def _ingest_rejection(state: DaemonState, ev: Rejected) -> None:
+    # Frames that are simply not for us (foreign IDs on a shared bus, our own echoes) are
+    # counted by the receiver but are not a fault: only damaged frames of our messages are.
+    if ev.reason in (RejectReason.UNKNOWN_ID, RejectReason.NOT_ACCEPTED):
+        return
+    state.last_any_reject_us = ev.t_us
+    if ev.name is not None:
+        state.last_reject_us[ev.name] = ev.t_us
+    if ev.reason is RejectReason.CHANNEL_MISMATCH:
+        state.joystick_mismatch_us = ev.t_us
+
+
+def _ingest_gyro(state: DaemonState, xyz: tuple[float, float, float], t_us: int) -> None:
+    m = state.settings.monitor
+    if max(abs(a) for a in xyz) >= m.imu_saturation_radps:
+        state.gyro_saturated_t_us = t_us
+    if xyz != state.gyro_last_xyz:
+        state.gyro_last_xyz = xyz
+        state.gyro_same_since_us = t_us
+    use = not _imu_degraded(state.degraded)
+    up = est.on_gyro(state.estimator, xyz[2], t_us, state.settings.estimator, use_gyro=use)
+    state.estimator = up.state
+
+
+def _ingest_accel(state: DaemonState, xyz: tuple[float, float, float], t_us: int) -> None:
+    prev = state.accel_filtered
+    if prev is None or state.accel_t_us is None or t_us <= state.accel_t_us:
+        state.accel_filtered = xyz if prev is None else prev
+    else:
+        dt_s = min((t_us - state.accel_t_us) / 1e6, 1.0)
+        k = dt_s / (TILT_FILTER_TAU_S + dt_s)
+        state.accel_filtered = (
+            prev[0] + k * (xyz[0] - prev[0]),
+            prev[1] + k * (xyz[1] - prev[1]),
+            prev[2] + k * (xyz[2] - prev[2]),
+        )
+    state.accel_t_us = t_us
+
+
+def _imu_degraded(degraded: frozenset[Fault]) -> bool:
+    return bool(
+        degraded & {Fault.IMU_STALE, Fault.IMU_STUCK, Fault.IMU_SATURATED, Fault.IMU_DISAGREE}
+    )
+
+
+# ---------------------------------------------------------------------- 2. fault conditions
+
+
+def tilt_deg(accel: tuple[float, float, float] | None) -> float:
+    """Angle between the measured gravity vector and the chair's vertical axis, in degrees."""
+    if accel is None:
+        return 0.0
+    ax, ay, az = accel
+    return math.degrees(math.atan2(math.hypot(ax, ay), az))
+
+
+def _stale(now_us: int, t_us: int | None, timeout_ms: float) -> bool:
+    return t_us is not None and now_us - t_us > timeout_ms * 1000.0
+
+
+def _recent(now_us: int, t_us: int | None, window_us: float) -> bool:
+    return t_us is not None and now_us - t_us <= window_us
+
+
+def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) -> set[Fault]:
+    """Every fault whose cause is present at ``now_us``."""
+    s = state.settings
+    tm, mon = s.timing, s.monitor
+    active: set[Fault] = set()
+    joy_t = state.joystick.t_us if state.joystick is not None else None
+    enc_t = None if e.encoder_age_us is None else now_us - e.encoder_age_us
+    gyro_t = None if e.gyro_age_us is None else now_us - e.gyro_age_us
+
+    if _stale(now_us, joy_t, tm.joystick_timeout_ms):
+        burst = _recent(now_us, state.last_reject_us.get("Joystick"), tm.joystick_timeout_ms * 1e3)
+        active.add(Fault.JOYSTICK_E2E_BURST if burst else Fault.JOYSTICK_STALE)
+    if _recent(now_us, state.joystick_mismatch_us, tm.joystick_timeout_ms * 1e3):
+        active.add(Fault.JOYSTICK_MISMATCH)
+    if _stale(now_us, enc_t, tm.encoder_timeout_ms):
+        burst = _recent(
+            now_us, state.last_reject_us.get("WheelEncoders"), tm.encoder_timeout_ms * 1e3
+        )
+        active.add(Fault.ENCODER_E2E_BURST if burst else Fault.ENCODER_STALE)
+    if state.encoder_jump_us is not None and state.encoder_jump_us >= (state.last_tick_us or 0):
+        active.add(Fault.ENCODER_IMPLAUSIBLE)
+    if _stale(now_us, state.chair_t_us, tm.chair_status_timeout_ms):
+        active.add(Fault.CHAIR_STATUS_STALE)
+    safe_state = state.chair_safe_state and not _stale(
+        now_us, state.chair_t_us, tm.chair_status_timeout_ms
+    )
+    if safe_state and Fault.STARTUP_NOT_NEUTRAL not in state.latched:
+        active.add(Fault.CHAIR_SAFE_STATE)
+    if not bus_ok:
+        active.add(Fault.BUS_LOSS)
+    if _motor_mismatch(state, now_us):
+        active.add(Fault.MOTOR_MISMATCH)
+    tilt = tilt_deg(state.accel_filtered)
+    if tilt > mon.tilt_stop_deg:
+        active.add(Fault.TILT_SEVERE)
+    elif tilt > mon.tilt_reduce_deg:
+        active.add(Fault.TILT)
+    if state.chair_t_us is not None and state.battery_percent <= mon.low_battery_percent:
+        active.add(Fault.LOW_BATTERY)
+    if _recent(now_us, state.last_any_reject_us, REJECT_WINDOW_US):
+        active.add(Fault.FRAMES_REJECTED)
+
+    # IMU: degrading only.
+    if _stale(now_us, gyro_t, tm.imu_timeout_ms):
+        active.add(Fault.IMU_STALE)
+    if _recent(now_us, state.gyro_saturated_t_us, tm.imu_timeout_ms * 1e3):
+        active.add(Fault.IMU_SATURATED)
+    moving = abs(e.left_wheel_radps) + abs(e.right_wheel_radps) > 0.5
+    if (
+        moving
+        and state.gyro_same_since_us is not None
+        and now_us - state.gyro_same_since_us > mon.imu_stuck_ms * 1e3
+    ):
+        active.add(Fault.IMU_STUCK)
+    gap = e.gyro_odometry_disagreement_radps
+    if gap is not None and abs(gap) > mon.imu_disagree_radps:
+        if state.disagree_since_us is None:
+            state.disagree_since_us = now_us
+        if now_us - state.disagree_since_us >= mon.imu_disagree_ms * 1e3:
+            active.add(Fault.IMU_DISAGREE)
+    else:
+        state.disagree_since_us = None
+
+    # Start-up: nothing moves until joystick, encoders and chair status are all in and the
+    # motor controller has armed (it boots in SafeState and arms on Enable = 0 and zero speed,
+    # which is what the daemon sends while it waits).
+    missing = joy_t is None or enc_t is None or state.chair_t_us is None
+    if Fault.STARTUP_NOT_NEUTRAL in state.latched and (missing or safe_state):
+        active.add(Fault.STARTUP_NOT_NEUTRAL)
+    return active
+
+
+def _motor_mismatch(state: DaemonState, now_us: int) -> bool:
+    """A wheel not following its command (beyond the tolerance, for longer than allowed).
+
+    The expectation is the commanded speed through the motor's first-order model; it is only
+    judged while the chair is commanded to drive and the motor controller is not braking on its
+    own (SafeState), so a brake-and-hold is never mistaken for a motor fault.
+    """
+    mon = state.settings.monitor
+    if state.measured_t_us is None or not state.last_enable or state.chair_safe_state:
+        state.mismatch_since_us = None
+        return False
+    tol = mon.motor_mismatch_radps
+    off = (
+        abs(state.measured_left_radps - state.expected_left_radps) > tol
+        or abs(state.measured_right_radps - state.expected_right_radps) > tol
+    )
+    if not off:
+        state.mismatch_since_us = None
+        return False
+    if state.mismatch_since_us is None:
+        state.mismatch_since_us = now_us
+    return now_us - state.mismatch_since_us >= mon.motor_mismatch_ms * 1e3
+
+
+def _neutral(state: DaemonState, now_us: int) -> bool:
+    j = state.joystick
+    if j is None or _stale(now_us, j.t_us, state.settings.timing.joystick_timeout_ms):
+        return False
+    return math.hypot(j.forward, j.side) <= state.settings.controller_config.stick_deadband
+
+
+def _update_latches(
+    state: DaemonState, now_us: int, active: set[Fault]
+) -> tuple[list[Fault], list[Fault]]:
+    """Latch the latching faults; clear those whose cause went away before a neutral stick."""
+    raised: list[Fault] = []
+    cleared: list[Fault] = []
+    for f in active & LATCHING:
+        if f not in state.latched:
+            raised.append(f)
+        state.latched[f] = None
+    neutral = _neutral(state, now_us)
+    for f in list(state.latched):
+        if f in active:
+            continue
+        if state.latched[f] is None:
+            state.latched[f] = now_us
+        if neutral:
+            del state.latched[f]
+            cleared.append(f)
+    degraded = frozenset(active - LATCHING)
+    raised.extend(sorted(degraded - state.degraded))
+    cleared.extend(sorted(state.degraded - degraded))
+    state.degraded = degraded
+    return raised, cleared
+
+
+# ------------------------------------------------------------------------ 3. limits, buttons
+
+
+def _effective_limits(state: DaemonState) -> Limits:
+    s = state.settings
+    low = Fault.LOW_BATTERY in state.degraded
+    tilted = Fault.TILT in state.degraded
+    key = (state.profile, low, tilted)
+    if state._limits is not None and state._limits_key == key:
+        return state._limits
+    levels = s.profiles.levels
+    profile = levels[state.profile]
+    if low:
+        forced = levels[min(s.profiles.low_battery, len(levels) - 1)]
+        if forced.speed_scale < profile.speed_scale:
+            profile = forced
+    speed = profile.speed_scale * (s.monitor.tilt_reduce_scale if tilted else 1.0)
+    limits = scale_limits(s.limits, speed=speed, yaw=profile.yaw_scale, accel=profile.accel_scale)
+    state._limits_key, state._limits = key, limits
+    return limits
+
+
+def _buttons(state: DaemonState) -> None:
+    j = state.joystick
+    if j is None:
+        return
+    rising = j.buttons & ~state.buttons_prev
+    state.buttons_prev = j.buttons
+    if rising & BUTTON_ASSIST:
+        state.assist_on = not state.assist_on
+    if rising & BUTTON_PROFILE:
+        state.profile = (state.profile + 1) % len(state.settings.profiles.levels)
+
+
+def _apply_reload(state: DaemonState, reload: Reload) -> None:
+    if reload.n is not None and math.isfinite(reload.n) and 1.0 <= reload.n <= 25.5:
+        state.n = reload.n
+    levels = len(state.settings.profiles.levels)
+    if reload.profile is not None and 0 <= reload.profile < levels:
+        state.profile = reload.profile
+
+
+# ------------------------------------------------------------------------------ the tick
+
+
+def tick(state: DaemonState, inputs: TickInputs, now_us: int) -> TickOutput:
+    """One control tick at ``now_us`` (integer microseconds). Never raises on bad data."""
+    s = state.settings
+    for ev in inputs.events:
+        _ingest(state, ev)
+    if inputs.reload is not None:
+        _apply_reload(state, inputs.reload)
+    if state.started_us is None:
+        state.started_us = now_us
+    period_s = 1.0 / s.timing.tick_hz
+    dt_s = period_s if state.last_tick_us is None else (now_us - state.last_tick_us) / 1e6
+
+    use_gyro = not _imu_degraded(state.degraded)
+    e = est.estimate(state.estimator, now_us, use_gyro=use_gyro)
+    active = _conditions(state, now_us, e, inputs.bus_ok)
+    raised, cleared = _update_latches(state, now_us, active)
+    limits = _effective_limits(state)
+
+    latched = bool(state.latched)
+    if not latched:
+        _buttons(state)
+    else:
+        # Buttons pressed during a fault must not act when it clears.
+        state.buttons_prev = state.joystick.buttons if state.joystick is not None else 0
+
+    result: GateResult
+    neutral_stop = False
+    if latched or inputs.shutdown:
+        result = controlled_stop_step(state.gate, dt_s, limits, s.vehicle)
+        state.controller = ControllerState(None, state.controller.last_valid)
+    else:
+        j = state.joystick
+        assert j is not None  # start-up stays latched until a joystick frame arrived
+        params = dataclasses.replace(s.controller_params, n=state.n) if state.assist_on else None
+        cfg = s.controller_config
+        if not use_gyro and cfg.heading_hold:
+            cfg = dataclasses.replace(cfg, heading_hold=False)
+        out = controller_step(
+            j.forward,
+            j.side,
+            e.speed_mps,
+            e.yaw_rad,
+            state.controller,
+            params if params is not None else s.controller_params,
+            cfg,
+            assist=params is not None and state.n > 1.0,
+        )
+        state.controller = out.state
+        if out.fault:
+            state.latched[Fault.NON_FINITE] = now_us
+            raised.append(Fault.NON_FINITE)
+            result = controlled_stop_step(state.gate, dt_s, limits, s.vehicle)
+        elif out.neutral:
+            neutral_stop = True
+            result = controlled_stop_step(state.gate, dt_s, limits, s.vehicle)
+        else:
+            result = gate(out.command, state.gate, dt_s, limits, s.vehicle)
+            if result.fault.value != "none" and Fault.NON_FINITE not in state.latched:
+                state.latched[Fault.NON_FINITE] = now_us
+                raised.append(Fault.NON_FINITE)
+    state.gate = result.state
+    enable = not result.stopped
+    if result.clips:
+        state.envelope_clips += 1
+
+    found, state.monitor = monitor_step(state.monitor, result.command, dt_s, limits, s.vehicle)
+    if found:
+        state.limit_violations += 1
+
+    # The motor's first-order model, for the motor-mismatch check of the next ticks.
+    k = 1.0 - math.exp(-max(dt_s, 0.0) / s.vehicle.motor_time_constant_s)
+    state.expected_left_radps += k * (result.left_radps - state.expected_left_radps)
+    state.expected_right_radps += k * (result.right_radps - state.expected_right_radps)
+    state.last_enable = enable
+
+    status_due = False
+    period_status_us = round(1e6 / s.timing.status_hz)
+    if state.next_status_us is None or now_us >= state.next_status_us:
+        status_due = True
+        base = now_us if state.next_status_us is None else state.next_status_us
+        state.next_status_us = max(base + period_status_us, now_us + period_status_us // 2)
+
+    state.stopping = bool(state.latched) or inputs.shutdown or neutral_stop
+    mode = _mode(state, result, inputs.shutdown)
+    state.last_tick_us = now_us
+    state.ticks += 1
+    return TickOutput(
+        left_radps=result.left_radps,
+        right_radps=result.right_radps,
+        enable=enable,
+        command=result.command,
+        mode=mode,
+        fault_bits=bits(set(state.latched) | state.degraded),
+        raised=tuple(raised),
+        cleared=tuple(cleared),
+        clips=result.clips,
+        violations=tuple(found),
+        status_due=status_due,
+        stopping=state.stopping,
+        shutdown_done=inputs.shutdown and result.stopped,
+        estimate=e,
+        profile=state.profile,
+        n=state.n if state.assist_on else 1.0,
+    )
+
+
+def _mode(state: DaemonState, result: GateResult, shutdown: bool) -> Mode:
+    latched = set(state.latched)
+    if latched == {Fault.STARTUP_NOT_NEUTRAL}:
+        return Mode.WAITING_NEUTRAL if result.stopped else Mode.STOPPING
+    if latched or shutdown:
+        return Mode.FAULT if result.stopped and latched else Mode.STOPPING
+    return Mode.ASSIST if state.assist_on and state.n > 1.0 else Mode.USER_ONLY
