@@ -151,6 +151,23 @@ class RouteFollowerParams:
         hi=50.0,
         doc="route length ahead of the last progress searched for the user's own position",
     )
+    start_delay_s: float = param(
+        1.0,
+        unit="s",
+        lo=0.0,
+        hi=60.0,
+        doc="the stick stays neutral this long after power-up (the chair comes up first)",
+    )
+    release_after_s: float = param(
+        1.0,
+        unit="s",
+        lo=0.1,
+        hi=60.0,
+        doc="the chair not answering a deflected stick this long: the user lets go",
+    )
+    release_s: float = param(
+        0.5, unit="s", lo=0.05, hi=10.0, doc="how long the user holds neutral before trying again"
+    )
 
 
 class RouteFollower:
@@ -184,7 +201,11 @@ class RouteFollower:
         self._forward = 0.0
         self._side = 0.0
         self._last_t_us: int | None = None
+        self._t0_us: int | None = None
+        self._unanswered_since_us: int | None = None
+        self._released_until_us = 0
         self._finished = False
+        self.releases = 0
 
     @property
     def finished(self) -> bool:
@@ -249,8 +270,38 @@ class RouteFollower:
         side = _clamp_unit(-p.side_per_rad * bearing)
         return forward, side
 
+    def _answering(self, t_us: int, truth: PoseLike) -> bool:
+        """False once a deflected stick has moved the chair for ``release_after_s``: people
+        let go when the chair stops answering (a fault stop) and try again after a moment."""
+        if self._t0_us is None:
+            self._t0_us = t_us
+        if t_us - self._t0_us < self._p.start_delay_s * 1e6 or t_us < self._released_until_us:
+            self._unanswered_since_us = None
+            return False
+        deflected = math.hypot(self._forward, self._side) > 0.3
+        moving = abs(getattr(truth, "v_mps", 1.0)) > 0.02 or abs(
+            getattr(truth, "omega_radps", 0.0)
+        ) > 0.05
+        if not deflected or moving:
+            self._unanswered_since_us = None
+            return True
+        if self._unanswered_since_us is None:
+            self._unanswered_since_us = t_us
+        if t_us - self._unanswered_since_us >= self._p.release_after_s * 1e6:
+            self._released_until_us = t_us + round(self._p.release_s * 1e6)
+            self._unanswered_since_us = None
+            self.releases += 1
+            return False
+        return True
+
     def sample(self, t_us: int, truth: PoseLike) -> JoystickSample:
-        target_forward, target_side = self._target(truth)
+        if self._answering(t_us, truth):
+            target_forward, target_side = self._target(truth)
+        else:
+            # Let go: a real hand releases at once (the stick springs back to centre).
+            self._forward = self._side = 0.0
+            self._last_t_us = t_us
+            return JoystickSample(0.0, 0.0, 0)
         dt_s = 0.0 if self._last_t_us is None else max(0.0, (t_us - self._last_t_us) * 1e-6)
         self._last_t_us = t_us
         step = self._p.stick_rate_per_s * dt_s
