@@ -61,6 +61,24 @@ def _cmd_responder(args: argparse.Namespace) -> int:
     return responder_main(args)
 
 
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from daemon.replay import main as replay_main
+
+    return replay_main(args)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from daemon.evaluate import main as evaluate_main
+
+    return evaluate_main(args)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from daemon.benchcli import main as bench_main
+
+    return bench_main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wheelassist",
@@ -111,6 +129,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-json", metavar="FILE")
     p.add_argument("--seed", type=int, default=1)
     p.set_defaults(handler=_cmd_responder)
+
+    p = sub.add_parser("replay", help="re-run a recorded log through tick (and compare)")
+    p.add_argument("log", metavar="LOG", help="a python-can log: .blf .asc .log .csv .trc .mf4")
+    _add_config_args(p)
+    p.add_argument("--out", metavar="DIR", help="write the computed commands here")
+    p.add_argument("--compare", action="store_true", help="bit-compare with the logged commands")
+    p.add_argument("--play", action="store_true", help="play the log onto a live bus instead")
+    p.add_argument("--interface", default=None, help="with --play: python-can interface")
+    p.add_argument("--channel", default=None, help="with --play: channel")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(handler=_cmd_replay)
+
+    p = sub.add_parser("evaluate", help="re-create the paper's experiment with a simulated driver")
+    _add_config_args(p)
+    p.add_argument("--route", action="append", choices=("viviani", "spiral"), default=None)
+    p.add_argument("--route-file", metavar="CSV", help="waypoints, header x_m,y_m")
+    p.add_argument("--v-m", dest="v_m", type=float, action="append", default=None, metavar="V")
+    p.add_argument("--seeds", type=int, default=3, metavar="N")
+    p.add_argument("--seed-offset", type=int, default=0, metavar="K")
+    p.add_argument("--out", metavar="DIR", default="out/evaluate")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(handler=_cmd_evaluate)
+
+    p = sub.add_parser("bench", help="benchmark wheelassist against a naive baseline daemon")
+    p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
+    p.add_argument("--out", metavar="FILE.json", default="bench.json")
+    p.set_defaults(handler=_cmd_bench)
     return parser
 
 

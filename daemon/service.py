@@ -1,0 +1,383 @@
+"""``wheelassist run``: the asyncio service on the chair's CAN bus.
+
+One event loop, three jobs:
+- the reader: frames from ``drivers.bus.AsyncFrameSource`` (a guarded reader thread) go into
+  ``DaemonCore.on_frame`` (E2E check, decode) as they arrive;
+- the ticker: at ``timing.tick_hz`` on the monotonic clock (``daemon.scheduler.Ticker``,
+  drift-free), ``DaemonCore.run_tick`` decides and the loop sends its ``WheelCommand`` (and the
+  10 Hz status frames) with ``FrameSender``; nothing else ever sends wheel commands, and
+  never through ``send_periodic``, so a stalled loop falls silent and the chair brakes;
+- supervision: systemd notify (``READY=1`` once the bus is open and the first valid frames are
+  in, ``WATCHDOG=1`` from the tick only while no tick has been later than
+  ``timing.watchdog_late_ms``, readable ``STATUS=`` lines), signals (SIGTERM/SIGINT: a
+  controlled stop, ``Enable = 0``, exit 0; SIGHUP: reload n and the profile), bus loss
+  (stop commanding, report, reopen with backoff, resume only through the neutral-stick rule).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import signal
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from daemon.config import ConfigError
+from daemon.core import (
+    NOT_SENT_SEND_FAILED,
+    START_FRESH,
+    DaemonCore,
+    LogKind,
+    fault_names,
+)
+from daemon.logsetup import RateLimitedLog, configure
+from daemon.notify import Notifier, watchdog_interval_us
+from daemon.scheduler import Ticker, monotonic_us
+from daemon.settings import Config, load_config
+from drivers.bus import (
+    AsyncFrameSource,
+    BusError,
+    BusErrorKind,
+    BusOpenError,
+    Frame,
+    FrameSender,
+    open_bus,
+)
+
+log = logging.getLogger("wheelassist")
+
+EXIT_OK = 0
+EXIT_CONFIG = 2
+EXIT_BUS = 3
+REOPEN_BACKOFF_S = (0.2, 0.5, 1.0, 2.0, 5.0)
+
+
+class Recorder:
+    """What the service needs of a recorder: ``record`` must never block."""
+
+    def record(self, msg: can.Message) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def close(self) -> None:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+@dataclass(slots=True)
+class ServiceStats:
+    ticks: int = 0
+    commands_sent: int = 0
+    commands_failed: int = 0
+    bus_errors: int = 0
+    reopens: int = 0
+    reloads: int = 0
+    max_late_us: int = 0
+
+
+class Service:
+    """The running daemon. ``run()`` returns the process exit status."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        *,
+        config_path: str | None = None,
+        overrides: tuple[str, ...] = (),
+        bus: can.BusABC | None = None,
+        notifier: Notifier | None = None,
+        recorder: Recorder | None = None,
+        clock_us: Any = monotonic_us,
+    ) -> None:
+        self.cfg = cfg
+        self.config_path = config_path
+        self.overrides = overrides
+        self.core = DaemonCore(cfg.tick_settings())
+        self.notifier = notifier if notifier is not None else Notifier()
+        self.recorder = recorder
+        self.clock_us = clock_us
+        self.stats = ServiceStats()
+        self._bus = bus
+        self._bus_given = bus is not None
+        self._source: AsyncFrameSource | None = None
+        self._sender: FrameSender | None = None
+        self._bus_fault = False
+        self._frame_since_error = True
+        self._shutdown = asyncio.Event()
+        self._stopped = asyncio.Event()
+        self._ready_sent = False
+        self._late_since_us: int | None = None
+        self._last_watchdog_us = 0
+        self._watchdog_us = watchdog_interval_us()
+        self._last_status = ""
+        self._last_status_us = 0
+        self._faultlog = RateLimitedLog(log, cfg.monitor.fault_log_interval_s)
+
+    # ----------------------------------------------------------------------- bus handling
+
+    def _open(self) -> None:
+        if self._bus is None:
+            self._bus = open_bus(self.cfg.bus, receive_ids=self.core.receive_ids)
+        self._source = AsyncFrameSource.from_config(self._bus, self.cfg.bus, clock_us=self.clock_us)
+        self._source.start()
+        self._sender = FrameSender.from_config(self._bus, self.cfg.bus, clock_us=self.clock_us)
+
+    async def _close_bus(self) -> None:
+        if self._source is not None:
+            await self._source.close()
+            self._source = None
+        if self._bus is not None and not self._bus_given:
+            with contextlib.suppress(Exception):
+                self._bus.shutdown()
+            self._bus = None
+
+    def _record(self, arbitration_id: int, data: bytes, t_us: int, *, rx: bool) -> None:
+        if self.recorder is None:
+            return
+        self.recorder.record(
+            can.Message(
+                timestamp=t_us / 1e6,
+                arbitration_id=arbitration_id,
+                data=data,
+                is_extended_id=arbitration_id > 0x7FF,
+                is_rx=rx,
+            )
+        )
+
+    def _on_bus_error(self, err: BusError) -> None:
+        self.stats.bus_errors += 1
+        self._bus_fault = True
+        self._frame_since_error = False
+        self._faultlog.log(logging.ERROR, f"bus:{err.kind}", f"bus error: {err.kind}: {err.detail}")
+
+    async def _reader(self) -> None:
+        attempt = 0
+        while not self._stopped.is_set():
+            src = self._source
+            if src is None:
+                await asyncio.sleep(0.05)
+                continue
+            item = await src.read(0.2)
+            if item is None:
+                continue
+            if isinstance(item, Frame):
+                attempt = 0
+                self._frame_since_error = True
+                self._record(item.arbitration_id, item.data, item.t_us, rx=True)
+                self.core.on_frame(
+                    item.arbitration_id,
+                    item.data,
+                    item.t_us,
+                    is_extended=item.is_extended,
+                    is_remote=item.is_remote,
+                    is_error=item.is_error,
+                )
+                continue
+            self._on_bus_error(item)
+            if item.kind in (BusErrorKind.CLOSED, BusErrorKind.READER_STALLED) and not (
+                self._bus_given
+            ):
+                await self._reopen(attempt)
+                attempt += 1
+
+    async def _reopen(self, attempt: int) -> None:
+        delay = REOPEN_BACKOFF_S[min(attempt, len(REOPEN_BACKOFF_S) - 1)]
+        await self._close_bus()
+        await asyncio.sleep(delay)
+        try:
+            self._open()
+            self.stats.reopens += 1
+            log.warning("bus reopened after %.1f s backoff", delay)
+            # The chair's counters carried on while we were away; take fresh references.
+            arb, data = self.core.peer_restarted()
+            self._record(arb, data, self.clock_us(), rx=False)
+        except BusOpenError as exc:
+            self._faultlog.log(logging.ERROR, "bus:reopen", f"bus reopen failed: {exc}")
+
+    # ---------------------------------------------------------------------------- ticking
+
+    async def _ticker(self) -> None:
+        period_us = round(1e6 / self.cfg.timing.tick_hz)
+        ticker = Ticker(period_us, clock=self.clock_us)
+        late_limit_us = round(self.cfg.timing.watchdog_late_ms * 1000)
+        while True:
+            timing = await ticker.wait()
+            now = self.clock_us()
+            self.stats.max_late_us = max(self.stats.max_late_us, timing.late_us)
+            if timing.late_us > late_limit_us:
+                self._late_since_us = now
+            shutting = self._shutdown.is_set()
+            if self._bus_fault and self._frame_since_error and self._sender is not None:
+                # Frames flow again since the error: try commanding (through neutral: the
+                # BUS_LOSS latch still needs the stick seen neutral before any motion).
+                self._bus_fault = False
+            tf = self.core.run_tick(now, bus_ok=not self._bus_fault, shutdown=shutting)
+            self.stats.ticks += 1
+            for arb, data in tf.records:
+                self._record(arb, data, now, rx=False)
+            self._send_tick(now, tf.send)
+            out = tf.output
+            for f in out.raised:
+                self._faultlog.log(
+                    logging.WARNING, f"fault:{f.name}", f"fault raised: {f.name} ({f.info.meaning})"
+                )
+            for f in out.cleared:
+                log.info("fault cleared: %s", f.name)
+            self._supervise(now, out.mode.name, out.fault_bits, timing.late_us)
+            if shutting and out.shutdown_done:
+                return
+
+    def _send_tick(self, now: int, frames: tuple[tuple[int, bytes], ...]) -> None:
+        sender = self._sender
+        if not frames:
+            self.stats.commands_failed += 1
+            return
+        if sender is None:
+            self._bus_fault = True
+            return
+        for i, (arb, data) in enumerate(frames):
+            err = sender.send(arb, data)
+            if err is None:
+                if i == 0:
+                    self.stats.commands_sent += 1
+                continue
+            if i == 0:
+                self.stats.commands_failed += 1
+                arb_l, data_l = self.core.log_event(
+                    LogKind.COMMAND_NOT_SENT, NOT_SENT_SEND_FAILED, 0.0
+                )
+                self._record(arb_l, data_l, now, rx=False)
+            self._on_bus_error(err)
+            break
+
+    def _supervise(self, now: int, mode: str, fault_bits: int, late_us: int) -> None:
+        st = self.core.state
+        if not self._ready_sent and st.joystick is not None and st.chair_t_us is not None:
+            self._ready_sent = True
+            self.notifier.ready(f"ready: mode {mode}")
+            log.info("ready: bus open, first valid frames in")
+        healthy = self._late_since_us is None or now - self._late_since_us > 5_000_000
+        interval = self._watchdog_us
+        if interval is not None and healthy and now - self._last_watchdog_us >= interval // 2:
+            # Only a loop that ticks on time may feed the watchdog: a stall gets us killed.
+            self.notifier.watchdog()
+            self._last_watchdog_us = now
+        if now - self._last_status_us >= 1_000_000:
+            faults = ",".join(fault_names(fault_bits)) or "none"
+            e = self.core.last_output.estimate if self.core.last_output else None
+            speed = f"{e.speed_mps:+.2f} m/s" if e is not None else "-"
+            line = f"{mode.lower()}, {speed}, n={st.n:g}, profile {st.profile}, faults {faults}"
+            if line != self._last_status:
+                self.notifier.status(line)
+                self._last_status = line
+            self._last_status_us = now
+
+    # -------------------------------------------------------------------------- signals
+
+    def request_shutdown(self) -> None:
+        if not self._shutdown.is_set():
+            log.info("stop requested: controlled stop, then brake and hold")
+            self.notifier.stopping("stopping: controlled stop")
+            self._shutdown.set()
+
+    def reload(self) -> None:
+        """SIGHUP: re-read the config; only n and the profile change live."""
+        try:
+            new = load_config(self.config_path, self.overrides)
+        except ConfigError as err:
+            for p in err.problems:
+                log.error("reload refused: %s", p)
+            return
+        old = self.cfg
+        others = [
+            name
+            for name in ("vehicle", "limits", "estimator", "timing", "monitor", "bus", "recording")
+            if getattr(new, name) != getattr(old, name)
+        ]
+        if new.controller.config != old.controller.config or new.controller.preset != (
+            old.controller.preset
+        ):
+            others.append("controller (other than n)")
+        p_old = old.controller.params
+        p_new = new.controller.params
+        if p_new.__class__(**{**_asdict(p_new), "n": p_old.n}) != p_old:
+            others.append("controller paper parameters")
+        if others:
+            log.warning("reload: %s changed; these need a restart and were ignored", others)
+        self.core.request_reload(n=p_new.n, profile=new.profiles.active)
+        self.stats.reloads += 1
+        log.info(
+            "reload: n=%g, profile %d (applied through the envelope's limits)",
+            p_new.n,
+            new.profiles.active,
+        )
+
+    # ------------------------------------------------------------------------------ run
+
+    async def run(self) -> int:
+        try:
+            self._open()
+        except BusOpenError as exc:
+            log.error("cannot open the bus: %s", exc)
+            return EXIT_BUS
+        loop = asyncio.get_running_loop()
+        installed: list[signal.Signals] = []
+        for sig, handler in (
+            (signal.SIGTERM, self.request_shutdown),
+            (signal.SIGINT, self.request_shutdown),
+            (signal.SIGHUP, self.reload),
+        ):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, handler)
+                installed.append(sig)
+        arb, data = self.core.log_event(LogKind.DAEMON_START, START_FRESH, 0.0)
+        self._record(arb, data, self.clock_us(), rx=False)
+        self.notifier.status("starting: waiting for the chair's frames")
+        reader = asyncio.create_task(self._reader(), name="reader")
+        try:
+            await self._ticker()
+        finally:
+            self._stopped.set()
+            reader.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await reader
+            for sig in installed:
+                loop.remove_signal_handler(sig)
+            await self._close_bus()
+            if self.recorder is not None:
+                self.recorder.close()
+            self.notifier.close()
+        log.info(
+            "stopped: %d ticks, %d commands sent, %d failed, rejected %s",
+            self.stats.ticks,
+            self.stats.commands_sent,
+            self.stats.commands_failed,
+            {str(k): v for k, v in self.core.receiver.stats.rejected.items() if v},
+        )
+        return EXIT_OK
+
+
+def _asdict(obj: Any) -> dict[str, Any]:
+    import dataclasses
+
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+
+
+def main(args: argparse.Namespace) -> int:
+    configure()
+    cfg = load_config(args.config, args.overrides)
+    recorder: Recorder | None = None
+    if cfg.recording.enabled:
+        from daemon.blackbox import BlackBoxRecorder
+
+        try:
+            recorder = BlackBoxRecorder(cfg.recording)
+        except OSError as exc:
+            # No recording is a degraded service, not a reason to leave the chair uncontrolled.
+            log.error("recording disabled: %s", exc)
+    service = Service(
+        cfg, config_path=args.config, overrides=tuple(args.overrides), recorder=recorder
+    )
+    return asyncio.run(service.run())
