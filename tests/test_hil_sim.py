@@ -8,6 +8,7 @@ controller-notes.md choice 5, measured on simulated time against the chair's tru
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -125,8 +126,8 @@ def test_sighup_reload_changes_n_smoothly(cfg: Config) -> None:
     assert seen_n[0] == cfg.controller.params.n and seen_n[-1] == 6.0
     dt = 1.0 / cfg.timing.tick_hz
     lim = cfg.limits
-    steps_v = [abs(b[0] - a[0]) / dt for a, b in zip(commands, commands[1:], strict=False)]
-    steps_w = [abs(b[1] - a[1]) / dt for a, b in zip(commands, commands[1:], strict=False)]
+    steps_v = [abs(b[0] - a[0]) / dt for a, b in itertools.pairwise(commands)]
+    steps_w = [abs(b[1] - a[1]) / dt for a, b in itertools.pairwise(commands)]
     assert max(steps_v) <= max(lim.max_linear_accel_mps2, lim.max_linear_decel_mps2) + 1e-6
     assert max(steps_w) <= lim.max_angular_accel_radps2 + 1e-6
     assert res.summary()["limit_violations"] == 0

@@ -46,11 +46,12 @@ async def _drive(
 
     try:
         resp = asyncio.create_task(run_responder(chair_bus, node, duration_s=duration_s, stop=stop))
-        asyncio.create_task(stop_later())
+        stopper = asyncio.create_task(stop_later())
         rc = await asyncio.wait_for(service.run(), timeout=duration_s + 5)
         await asyncio.sleep(0.3)
         stop.set()
         summary = await resp
+        await stopper
     finally:
         daemon_bus.shutdown()
         chair_bus.shutdown()
@@ -74,7 +75,7 @@ def test_service_drives_then_sigterm_stops_and_exits_zero() -> None:
 
 def test_service_starts_with_deflected_stick_and_nothing_moves() -> None:
     script = [(0.0, 0.8, 0.0), (10.0, 0.8, 0.0)]
-    rc, summary, service = asyncio.run(_drive(script, stop_after_s=2.0, duration_s=6.0))
+    rc, summary, _service = asyncio.run(_drive(script, stop_after_s=2.0, duration_s=6.0))
     assert rc == 0
     assert summary.distance_m == 0.0
     assert summary.max_speed_mps == 0.0
