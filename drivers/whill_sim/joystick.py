@@ -279,9 +279,10 @@ class RouteFollower:
             self._unanswered_since_us = None
             return False
         deflected = math.hypot(self._forward, self._side) > 0.3
-        moving = abs(getattr(truth, "v_mps", 1.0)) > 0.02 or abs(
-            getattr(truth, "omega_radps", 0.0)
-        ) > 0.05
+        moving = (
+            abs(getattr(truth, "v_mps", 1.0)) > 0.02
+            or abs(getattr(truth, "omega_radps", 0.0)) > 0.05
+        )
         if not deflected or moving:
             self._unanswered_since_us = None
             return True
