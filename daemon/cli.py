@@ -10,8 +10,10 @@ Exit codes (documented in the README):
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Callable, Sequence
+from typing import cast
 
 from daemon import __version__
 
@@ -43,40 +45,23 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from daemon.service import main as service_main
+def _lazy(module: str) -> Handler:
+    """The ``main(args)`` of a subcommand's module, imported only when it runs (a ``--help``
+    or ``check-config`` must not pay for importing the simulator or the plotting code)."""
 
-    return service_main(args)
+    def run(args: argparse.Namespace) -> int:
+        handler = cast(Handler, importlib.import_module(module).main)
+        return handler(args)
 
-
-def _cmd_sim(args: argparse.Namespace) -> int:
-    from daemon.simcli import main as sim_main
-
-    return sim_main(args)
-
-
-def _cmd_responder(args: argparse.Namespace) -> int:
-    from drivers.whill_sim.runner import main as responder_main
-
-    return responder_main(args)
+    return run
 
 
-def _cmd_replay(args: argparse.Namespace) -> int:
-    from daemon.replay import main as replay_main
-
-    return replay_main(args)
-
-
-def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from daemon.evaluate import main as evaluate_main
-
-    return evaluate_main(args)
-
-
-def _cmd_bench(args: argparse.Namespace) -> int:
-    from daemon.benchcli import main as bench_main
-
-    return bench_main(args)
+_cmd_run = _lazy("daemon.service")
+_cmd_sim = _lazy("daemon.simcli")
+_cmd_responder = _lazy("drivers.whill_sim.runner")
+_cmd_replay = _lazy("daemon.replay")
+_cmd_evaluate = _lazy("daemon.evaluate")
+_cmd_bench = _lazy("daemon.benchcli")
 
 
 def build_parser() -> argparse.ArgumentParser:
