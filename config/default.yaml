@@ -45,7 +45,7 @@ limits:
   max_wheel_rim_mps: 1.6667  # each wheel's rim speed |v -/+ omega l/2|; at least the forward and reverse limits; [0, 3.5] m/s
   max_spin_rim_mps: 0.9722  # rotational part of the rim speed, |omega| l/2 (a turn on the spot; WHILL 3.5 km/h); [0, 0.9722] m/s
   stop_decel_mps2: 1.0  # deceleration of every controlled stop (choice 5); [0.1, 4] m/s^2
-  max_step_s: 0.1  # longer gaps between ticks count as this long; [0.001, 1] s
+  max_step_s: 0.1  # longer gaps between ticks count as this long (at least the slowest tick period); [0.05, 1] s
 
 estimator:
   velocity_filter_tau_s: 0.05  # Time constant of the first-order low-pass on wheel speeds (lag = tau + half a frame). Also bounds timestamp-jitter error to 2 J |w| / tau. 0 means raw angle differences.; [0, 1] s

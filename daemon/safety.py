@@ -527,9 +527,13 @@ def _axis_step(
         a_land = (target - x) / dt
         inside = -lower_mag <= target <= upper
         slack = 1e-12 * max(1.0, abs(a))  # rounding of the aim; far inside the checker's EPS
-        if f_lo - slack <= a_land <= f_hi + slack and (
-            (a_lo - slack <= a_land <= a_up + slack and abs(a_land) <= jdt)
-            or (inside and abs(a_land) <= jerk * MIN_STEP_S)
+        if (
+            inside
+            and f_lo - slack <= a_land <= f_hi + slack
+            and (
+                (a_lo - slack <= a_land <= a_up + slack and abs(a_land) <= jdt)
+                or abs(a_land) <= jerk * MIN_STEP_S
+            )
         ):
             # Land exactly: aiming alone only converges geometrically. On a bound the
             # continuous stopping point never allows a' != 0 at the bound, so there the last

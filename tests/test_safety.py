@@ -277,6 +277,15 @@ def test_turning_at_full_speed_waits_for_the_speed_to_drop() -> None:
         assert abs(r.command.v_mps * r.command.omega_radps) <= L.max_lateral_accel_mps2 + EPS
 
 
+def test_no_landing_on_a_target_outside_the_bounds_of_the_moment() -> None:
+    # v is over a rim bound that just tightened to 1 m/s: omega has no room at all, not even
+    # for a target of 1e-27 rad/s that an exact landing would otherwise reach in one step.
+    tight = dataclasses.replace(L, max_forward_mps=0.5, max_wheel_rim_mps=1.0)
+    state = GateState(Command(1.14, 0.0), 0.0, 0.0)
+    result = gate(Command(0.0, 1e-27), state, DT, tight, V)
+    assert result.command.omega_radps == 0.0 and result.command.v_mps < 1.14
+
+
 def test_the_state_carries_the_realized_accelerations() -> None:
     state = GateState(Command(0.3, 0.2), 0.1, -0.4)
     result = gate(Command(1.0, -1.0), state, DT, L, V)
