@@ -34,6 +34,7 @@ class LogKind(enum.IntEnum):
     COMMAND_NOT_SENT = 2
     FAULT_RAISED = 3
     FAULT_CLEARED = 4
+    SHUTDOWN = 5
 
 
 # LogEvent codes that replay acts on (the recording's own protocol, see daemon.replay).
@@ -41,6 +42,7 @@ START_FRESH = 0  # DAEMON_START: a new daemon state
 START_RECEIVER_RESET = 1  # DAEMON_START: the bus was reopened, counters taken afresh
 NOT_SENT_BUS_DOWN = 1  # COMMAND_NOT_SENT: the tick ran with bus_ok = False, nothing was sent
 NOT_SENT_SEND_FAILED = 2  # COMMAND_NOT_SENT: the send of this tick's command failed
+RELOAD_NO_PROFILE = 0xFFFF  # CONFIG_RELOAD Code when the reload names no profile
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,6 +78,7 @@ class DaemonCore:
         self._pending: list[Decoded | Rejected] = []
         self._reload: Reload | None = None
         self.last_output: TickOutput | None = None
+        self._shutdown_logged = False
         self.commands_built = 0
 
     @property
@@ -104,8 +107,13 @@ class DaemonCore:
         return verdict
 
     def request_reload(self, n: float | None = None, profile: int | None = None) -> None:
-        """Apply a live change at the next tick (the only ones allowed without a restart)."""
-        self._reload = Reload(n=n, profile=profile)
+        """Apply a live change at the next tick (the only ones allowed without a restart).
+
+        n is taken to 0.1, the resolution it has on the bus (``AssistStatus.Reliance``) and in
+        the recording, so that a replay of the reload applies exactly the same value.
+        """
+        n_stepped = None if n is None else round(n * 10.0) / 10.0
+        self._reload = Reload(n=n_stepped, profile=profile)
 
     def peer_restarted(self) -> tuple[int, bytes]:
         """Take the next frames as counter references (the bus was reopened); returns the
@@ -139,8 +147,15 @@ class DaemonCore:
                 self.transmitter.next_frame("AssistState", out.assist_state()),
             )
         logs: list[tuple[int, bytes]] = []
+        if shutdown and not self._shutdown_logged:
+            # No bus frame says a stop was requested: replay needs it to follow the stop.
+            self._shutdown_logged = True
+            logs.append(self.log_event(LogKind.SHUTDOWN, 0, 0.0))
         if reload is not None:
-            logs.append(self.log_event(LogKind.CONFIG_RELOAD, self.state.profile, self.state.n))
+            # The request itself, not the state after the tick (a button press in the same
+            # tick would otherwise replay one profile step off).
+            code = RELOAD_NO_PROFILE if reload.profile is None else reload.profile
+            logs.append(self.log_event(LogKind.CONFIG_RELOAD, code, reload.n or 0.0))
         for f in out.raised:
             logs.append(self.log_event(LogKind.FAULT_RAISED, int(f), 0.0))
         for f in out.cleared:

@@ -116,6 +116,7 @@ from can.io.blf import BLFParseError
 from daemon.core import (
     NOT_SENT_BUS_DOWN,
     NOT_SENT_SEND_FAILED,
+    RELOAD_NO_PROFILE,
     START_FRESH,
     START_RECEIVER_RESET,
     DaemonCore,
@@ -484,6 +485,7 @@ class _Replay:
         self.joystick_timeout_us = self.settings.timing.joystick_timeout_ms * 1000.0
         self.core = self._new_core()
         self.exact = False  # the state is known from a DAEMON_START
+        self.shutdown = False  # a SHUTDOWN LogEvent was seen: every later tick stops
         self.established = False  # frames are compared (exact, or past a point R)
         self.tainted = False  # mid-drive: heading hold since the last point R
         self.logevent_sync = False  # mid-drive: the LogEvent counter is still unknown
@@ -559,6 +561,7 @@ class _Replay:
                 if not self.seen_tick:
                     self.result.starts_fresh = True
                 self.core = self._new_core()
+                self.shutdown = False
                 self.exact = self.established = True
                 self.tainted = self.logevent_sync = self.tick_compared = False
                 self.prev_both_stopped = False
@@ -586,9 +589,14 @@ class _Replay:
             else:
                 self.result.corrupt_records += 1
         elif kind == LogKind.CONFIG_RELOAD:
-            # Value travels at 0.1 resolution: take the double nearest to the decimal, as the
-            # daemon's own n read from YAML would be.
-            core.request_reload(n=round(value * 10.0) / 10.0, profile=code)
+            # The request as made: n at its 0.1 resolution (0: none), the profile or none.
+            core.request_reload(
+                n=round(value * 10.0) / 10.0 if value > 0.0 else None,
+                profile=None if code == RELOAD_NO_PROFILE else code,
+            )
+            self.pending.append(data)
+        elif kind == LogKind.SHUTDOWN:
+            self.shutdown = True
             self.pending.append(data)
         elif kind in (LogKind.FAULT_RAISED, LogKind.FAULT_CLEARED):
             self.pending.append(data)
@@ -632,7 +640,7 @@ class _Replay:
         if status_due is not None:
             # Mid-drive the schedule's phase is unknown: status where the log has status.
             core.state.next_status_us = t_us if status_due else t_us + 1
-        tf = core.run_tick(t_us, bus_ok=bus_ok)
+        tf = core.run_tick(t_us, bus_ok=bus_ok, shutdown=self.shutdown)
         out = tf.output
         res.ticks += 1
         if not bus_ok:

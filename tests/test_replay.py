@@ -215,6 +215,29 @@ def test_a_config_reload_is_followed_from_its_log_event(cfg: Config, tmp_path: P
     assert bad.first_difference.t_s == pytest.approx(reloads[0].timestamp, abs=0.011)
 
 
+def test_a_shutdown_mid_drive_is_followed_from_its_log_event(cfg: Config, tmp_path: Path) -> None:
+    def term(sim: Any, t: int) -> None:
+        sim.shutdown_requested = True
+
+    path = MAKER.record(tmp_path / "term.blf", cfg, duration_s=10.0, hooks=[(7_000_000, term)])
+    res = replay(path, cfg)
+    assert res.identical, res.first_difference
+
+    def is_shutdown(m: Any) -> bool:
+        if m.arbitration_id != LOG_EVENT:
+            return False
+        v = CODEC.decode_values("LogEvent", m.data)
+        return isinstance(v, dict) and v["Kind"] == LogKind.SHUTDOWN
+
+    marks = [m for m in _frames(path) if is_shutdown(m)]
+    assert len(marks) == 1 and marks[0].timestamp == pytest.approx(7.003, abs=0.011)
+    stripped = MAKER.rewrite(
+        path, tmp_path / "no-term.blf", lambda m: None if is_shutdown(m) else m
+    )
+    bad = replay(stripped, cfg)
+    assert bad.first_difference is not None, "without the record, the stop cannot be followed"
+
+
 def test_faults_and_a_bus_off_replay_identically(cfg: Config, tmp_path: Path) -> None:
     path = MAKER.record(
         tmp_path / "faults.blf", cfg, faults=("joystick-dropout@4:1", "bus-off@8:1")
