@@ -140,7 +140,21 @@ def _kill(sim: Simulation, t: int, spec: FaultSpec) -> None:
 
 
 def _restart(sim: Simulation, t: int, spec: FaultSpec) -> None:
-    sim.node.reboot(t, silence_us=round((spec.duration_s or 0.5) * 1e6))
+    silence_us = round((spec.duration_s or 0.5) * 1e6)
+    sim.node.reboot(t, silence_us=silence_us)
+    end_us = t + silence_us
+
+    # The simulation steps the chair's model only when the node has frames due, and a booting
+    # node has none: the chair froze in mid-motion for the whole boot and then jumped to rest,
+    # so a 2 s reboot measured a 2.1 s stop against a 1.16 s brake deadline (caught by
+    # tests/test_fault_matrix.py). A silent controller still brakes in real time: keep stepping.
+    def physics(s: Simulation, now: int) -> None:
+        if now >= end_us:
+            s.step_hooks.pop("responder-restart", None)
+            return
+        s.node.step(now)
+
+    sim.step_hooks["responder-restart"] = physics
 
 
 def _bad_commands(sim: Simulation, t: int, spec: FaultSpec) -> None:

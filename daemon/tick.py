@@ -63,6 +63,8 @@ GRAVITY_MPS2 = 9.80665
 REJECT_WINDOW_US = 1_000_000
 # The accelerometer is low-passed before tilt is judged, so a bump or a hard stop is not a slope.
 TILT_FILTER_TAU_S = 0.5
+# The inputs whose rejection runs are told apart from silence (the two E2E-burst faults).
+_BURST_MESSAGES = ("Joystick", "WheelEncoders")
 # Latching faults are judged on the stick being neutral, but a stick seen neutral only for a
 # single frame by chance in a noisy hand is still neutral: the rule is the user's intent to stop.
 BUTTON_ASSIST = 0x01
@@ -188,6 +190,9 @@ class DaemonState:
     gyro_saturated_t_us: int | None = None
     disagree_since_us: int | None = None
     last_reject_us: dict[str, int] = field(default_factory=dict)
+    # First rejection of the stick and the encoders since their data was last fresh
+    # (_rejections_made_stale).
+    reject_run_us: dict[str, int] = field(default_factory=dict)
     last_any_reject_us: int | None = None
     joystick_mismatch_us: int | None = None
     encoder_jump_us: int | None = None
@@ -235,7 +240,11 @@ def _ingest(state: DaemonState, ev: Decoded | Rejected) -> None:
     name, v, t = ev.name, ev.values, ev.t_us
     s = state.settings
     if name == "Joystick":
-        state.joystick = _Joystick(v["Forward"], v["Side"], int(v["Buttons"]), t)
+        # int() raises on NaN/inf (found by tests/test_fuzz.py): a button value that is not a
+        # finite number is no press, so it can neither crash the tick nor toggle anything.
+        raw_buttons = v["Buttons"]
+        buttons = int(raw_buttons) if math.isfinite(raw_buttons) else 0
+        state.joystick = _Joystick(v["Forward"], v["Side"], buttons, t)
     elif name == "WheelEncoders":
         up = est.on_encoders(
             state.estimator, v["LeftAngle"], v["RightAngle"], t, s.vehicle, s.estimator
@@ -265,6 +274,8 @@ def _ingest_rejection(state: DaemonState, ev: Rejected) -> None:
     state.last_any_reject_us = ev.t_us
     if ev.name is not None:
         state.last_reject_us[ev.name] = ev.t_us
+        if ev.name in _BURST_MESSAGES:
+            state.reject_run_us.setdefault(ev.name, ev.t_us)
     if ev.reason is RejectReason.CHANNEL_MISMATCH:
         state.joystick_mismatch_us = ev.t_us
 
@@ -314,11 +325,33 @@ def tilt_deg(accel: tuple[float, float, float] | None) -> float:
 
 
 def _stale(now_us: int, t_us: int | None, timeout_ms: float) -> bool:
-    return t_us is not None and now_us - t_us > timeout_ms * 1000.0
+    # Stale both ways (tests/test_fuzz.py): data stamped further ahead of ``now_us`` than the
+    # timeout means the clock went backwards, and taking it as fresh would hide a dropout for
+    # as long as the clock jumped (an hour back: an hour of driving on the last stick value).
+    return t_us is not None and abs(now_us - t_us) > timeout_ms * 1000.0
 
 
 def _recent(now_us: int, t_us: int | None, window_us: float) -> bool:
     return t_us is not None and now_us - t_us <= window_us
+
+
+def _rejections_made_stale(
+    state: DaemonState, name: str, now_us: int, last_valid_us: int | None, timeout_ms: float
+) -> bool:
+    """Rejected frames, not silence, made ``name`` stale: an E2E burst.
+
+    True when a run of rejections began while the data was still fresh and is still going on.
+    Judging by a recent rejection alone (the matrix in tests/test_fault_matrix.py caught it)
+    called every silence an E2E burst once it ended: after a bus-off, an interface down or a
+    responder restart the first frame back is a wrong sequence, which is the silence showing,
+    not corruption.
+    """
+    start = state.reject_run_us.get(name)
+    if start is None or last_valid_us is None:
+        return False
+    timeout_us = timeout_ms * 1e3
+    began_while_fresh = start - last_valid_us <= timeout_us
+    return began_while_fresh and _recent(now_us, state.last_reject_us.get(name), timeout_us)
 
 
 def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) -> set[Fault]:
@@ -330,15 +363,22 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
     enc_t = None if e.encoder_age_us is None else now_us - e.encoder_age_us
     gyro_t = None if e.gyro_age_us is None else now_us - e.gyro_age_us
 
-    if _stale(now_us, joy_t, tm.joystick_timeout_ms):
-        burst = _recent(now_us, state.last_reject_us.get("Joystick"), tm.joystick_timeout_ms * 1e3)
-        active.add(Fault.JOYSTICK_E2E_BURST if burst else Fault.JOYSTICK_STALE)
-    if _recent(now_us, state.joystick_mismatch_us, tm.joystick_timeout_ms * 1e3):
+    # A rejection run ends only once the data is fresh again, not at the first frame decoded:
+    # an encoder frame after a long gap only re-references the estimator and leaves it stale.
+    if not _stale(now_us, joy_t, tm.joystick_timeout_ms):
+        state.reject_run_us.pop("Joystick", None)
+    if not _stale(now_us, enc_t, tm.encoder_timeout_ms):
+        state.reject_run_us.pop("WheelEncoders", None)
+    mismatch = _recent(now_us, state.joystick_mismatch_us, tm.joystick_timeout_ms * 1e3)
+    if mismatch:
         active.add(Fault.JOYSTICK_MISMATCH)
+    # A stick gone stale because its channels disagree is JOYSTICK_MISMATCH alone (the matrix
+    # showed a second, E2E-burst bit for the same cause: the rejections are the mismatch).
+    if _stale(now_us, joy_t, tm.joystick_timeout_ms) and not mismatch:
+        burst = _rejections_made_stale(state, "Joystick", now_us, joy_t, tm.joystick_timeout_ms)
+        active.add(Fault.JOYSTICK_E2E_BURST if burst else Fault.JOYSTICK_STALE)
     if _stale(now_us, enc_t, tm.encoder_timeout_ms):
-        burst = _recent(
-            now_us, state.last_reject_us.get("WheelEncoders"), tm.encoder_timeout_ms * 1e3
-        )
+        burst = _rejections_made_stale(state, "WheelEncoders", now_us, enc_t, tm.encoder_timeout_ms)
         active.add(Fault.ENCODER_E2E_BURST if burst else Fault.ENCODER_STALE)
     if state.encoder_jump_us is not None and state.encoder_jump_us >= (state.last_tick_us or 0):
         active.add(Fault.ENCODER_IMPLAUSIBLE)
@@ -351,7 +391,7 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
         active.add(Fault.CHAIR_SAFE_STATE)
     if not bus_ok:
         active.add(Fault.BUS_LOSS)
-    if _motor_mismatch(state, now_us):
+    if _motor_mismatch(state, now_us, e):
         active.add(Fault.MOTOR_MISMATCH)
     tilt = tilt_deg(state.accel_filtered)
     if tilt > mon.tilt_stop_deg:
@@ -369,8 +409,11 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
     if _recent(now_us, state.gyro_saturated_t_us, tm.imu_timeout_ms * 1e3):
         active.add(Fault.IMU_SATURATED)
     moving = abs(e.left_wheel_radps) + abs(e.right_wheel_radps) > 0.5
+    # Stuck means frames keep coming with one reading; a gyro that sends nothing is IMU_STALE
+    # only (the matrix saw both bits for an IMU dropout, which misreports the cause).
     if (
         moving
+        and not _stale(now_us, gyro_t, tm.imu_timeout_ms)
         and state.gyro_same_since_us is not None
         and now_us - state.gyro_same_since_us > mon.imu_stuck_ms * 1e3
     ):
@@ -393,7 +436,7 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
     return active
 
 
-def _motor_mismatch(state: DaemonState, now_us: int) -> bool:
+def _motor_mismatch(state: DaemonState, now_us: int, e: est.Estimate) -> bool:
     """A wheel not following its command (beyond the tolerance, for longer than allowed).
 
     The expectation is the commanded speed through the motor's first-order model; it is only
@@ -401,13 +444,25 @@ def _motor_mismatch(state: DaemonState, now_us: int) -> bool:
     own (SafeState), so a brake-and-hold is never mistaken for a motor fault.
     """
     mon = state.settings.monitor
-    if state.measured_t_us is None or not state.last_enable or state.chair_safe_state:
+    timeout_ms = state.settings.timing.encoder_timeout_ms
+    # Stale WheelSpeeds say nothing about the wheels now: judged on them, every bus-off and
+    # every responder reboot while driving also raised MOTOR_MISMATCH (the matrix caught it),
+    # as the frozen speeds stay far from a command ramping down. While they are stale the
+    # encoders' wheel speeds (the same wheels, measured apart) stand in, so losing WheelSpeeds
+    # alone does not switch this monitor off; with both stale ENCODER_STALE holds the stop.
+    if state.measured_t_us is not None and not _stale(now_us, state.measured_t_us, timeout_ms):
+        left, right = state.measured_left_radps, state.measured_right_radps
+    elif e.encoder_age_us is not None and abs(e.encoder_age_us) <= timeout_ms * 1e3:
+        left, right = e.left_wheel_radps, e.right_wheel_radps
+    else:
+        state.mismatch_since_us = None
+        return False
+    if not state.last_enable or state.chair_safe_state:
         state.mismatch_since_us = None
         return False
     tol = mon.motor_mismatch_radps
     off = (
-        abs(state.measured_left_radps - state.expected_left_radps) > tol
-        or abs(state.measured_right_radps - state.expected_right_radps) > tol
+        abs(left - state.expected_left_radps) > tol or abs(right - state.expected_right_radps) > tol
     )
     if not off:
         state.mismatch_since_us = None
