@@ -57,7 +57,11 @@ def check_scalar(value: Any, tp: Any, field: dataclasses.Field[Any], key: str) -
     elif tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             return [f"{key}: expected a number, got {value!r}"]
-        if not math.isfinite(value):
+        try:
+            finite = math.isfinite(value)
+        except OverflowError:  # an integer beyond the float range
+            finite = False
+        if not finite:
             return [f"{key}: {value!r} is not a finite number"]
     else:
         return [f"{key}: unsupported declared type {tp!r}"]
@@ -190,6 +194,9 @@ def read_yaml(path: Path) -> dict[str, Any]:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError([f"{path}: not valid YAML ({exc})"]) from None
+    except (ValueError, RecursionError) as exc:
+        # PyYAML raises these for an impossible date (2001-13-14) or absurd nesting.
+        raise ConfigError([f"{path}: not a usable YAML document ({type(exc).__name__})"]) from None
     if doc is None:
         return {}
     if not isinstance(doc, dict) or not all(isinstance(k, str) for k in doc):

@@ -98,7 +98,7 @@ def _build_controller(data: Any, problems: list[str]) -> ControllerSection | Non
         problems.append("controller: expected a mapping")
         return None
     name = data.get("preset", "default")
-    if name not in PRESETS:
+    if not isinstance(name, str) or name not in PRESETS:
         problems.append(f"controller.preset: {name!r} is not one of {', '.join(PRESETS)}")
         return None
     base_params, base_config = preset(name)
