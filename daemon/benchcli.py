@@ -1,0 +1,55 @@
+"""``wheelassist bench [--quick] [--out FILE.json]``: the benchmark suite of ``bench/``.
+
+Measures wheelassist against the naive python-can + cantools baseline in one run on this
+machine and writes one flat JSON object (keys documented in bench/README.md), plus a PNG of
+the scaling figure next to it. Benchmarks report; the exit status is 0 whenever every figure
+was produced, 1 when the suite could not run (``bench/`` missing, a run failed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+
+
+def _bench_root() -> Path | None:
+    root = Path(__file__).resolve().parent.parent
+    return root if (root / "bench" / "run.py").is_file() else None
+
+
+def main(args: argparse.Namespace) -> int:
+    root = _bench_root()
+    if root is None:
+        print(
+            "wheelassist: bench: the bench/ directory of a source checkout is needed",
+            file=sys.stderr,
+        )
+        return EXIT_FAILURE
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    from bench.run import run, summary_lines
+
+    out_path = Path(args.out)
+
+    def log(line: str) -> None:
+        print(f"wheelassist bench: {line}", file=sys.stderr, flush=True)
+
+    try:
+        results = run(bool(args.quick), out_path, log=log)
+    except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+        print(f"wheelassist: bench: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    try:
+        out_path.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    except OSError as exc:
+        print(f"wheelassist: bench: cannot write {out_path}: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    print("\n".join(summary_lines(results)))
+    print(f"\nwrote {out_path} ({results['bench.duration_s']:.0f} s)")
+    return EXIT_OK
