@@ -60,6 +60,10 @@ DROP_IN = f"""[Service]
 # The guest's CPU is slow: 4 x the shipped WatchdogSec=0.5.
 WatchdogSec={WATCHDOG_S:g}
 """
+if str(Path(__file__).resolve()).startswith("/tmp/"):
+    # A checkout under /tmp (a CI clone) is invisible behind the unit's PrivateTmp=yes; on a
+    # chair the code lives in /opt. Only the test's copy of the unit drops it.
+    DROP_IN += "PrivateTmp=no\n"
 
 CONFIG = f"""bus:
   channel: vcan0
