@@ -50,7 +50,7 @@ from daemon.metrics import drive_metrics
 from daemon.params import spec_of
 from daemon.safety import Limits
 from daemon.settings import Config, load_config
-from daemon.simulation import Simulation, make_route
+from daemon.simulation import SimResult, Simulation, make_route
 from drivers.whill_sim import Route, WhillParams, load_route_csv, route_length_m
 from drivers.whill_sim.driver import HumanDriver, HumanDriverParams
 
@@ -78,11 +78,13 @@ _MEAN_COLUMNS = (
     ("curvature_variation_per_m", "curv. var. [1/m^2]"),
     ("max_lateral_accel_mps2", "max lat. [m/s^2]"),
     ("max_speed_mps", "max v [m/s]"),
+    ("mean_speed_mps", "mean v [m/s]"),
     ("time_s", "time [s]"),
 )
 _DRIVER_SEED_SALT = 0x5EED  # driver noise and chair noise come from different streams
 _PLOT_V_M_PREFERENCE = 3.0  # the paper's velocity figures are at v_m = 3 m/s
 _STANDSTILL_MARGIN_S = 30.0
+_NEUTRAL_STOP_CAUSE = "stick-neutral-or-shutdown"  # daemon.simulation's label
 
 
 # ------------------------------------------------------------------ the experiment's lift
@@ -170,6 +172,45 @@ def _r(value: float, digits: int = 4) -> float | None:
     return round(value, digits) if math.isfinite(value) else None
 
 
+def stop_accounting(
+    result: SimResult, trace: NDArray[np.float64], deadband: float
+) -> dict[str, int]:
+    """The simulation's stop records, with the stops the driver called off told apart.
+
+    A centred stick starts a controlled stop; a driver who deflects the stick again before
+    the chair stands still has called it off (the daemon resumes, as it should), so that
+    record only closes at some later standstill and ``SimResult.stops_late`` counts it as
+    late. Here such a stop is ``stops_resumed``; ``stops_late`` counts only the others
+    whose standstill came after their deadline (or never; a finished run's end counts as
+    the standstill of a record still open, see below); ``stops_late_raw`` is the
+    simulation's own count.
+    """
+    t = trace[:, 0] if trace.shape[0] else np.empty(0)
+    stick = np.hypot(trace[:, 6], trace[:, 7]) if trace.shape[0] else np.empty(0)
+    resumed = late = 0
+    for stop in result.stops:
+        t0 = stop.t_detect_us / 1e6
+        t1 = math.inf if stop.t_standstill_us is None else stop.t_standstill_us / 1e6
+        if stop.cause == _NEUTRAL_STOP_CAUSE:
+            between = (t > t0) & (t < t1)
+            if np.any(stick[between] > deadband):
+                resumed += 1
+                continue
+        latency_ms = stop.latency_ms
+        if latency_ms is None and result.finished:
+            # A finished run ends at the chair's standstill, which can fall between two
+            # ticks, before the record is closed: the end bounds the latency from above.
+            latency_ms = (result.duration_s - t0) * 1000.0
+        if latency_ms is None or latency_ms > stop.deadline_ms:
+            late += 1
+    return {
+        "stops": len(result.stops),
+        "stops_resumed": resumed,
+        "stops_late": late,
+        "stops_late_raw": result.stops_late,
+    }
+
+
 def run_drive(job: DriveJob) -> DriveOutcome:
     """One drive of the experiment: simulate, score, and (optionally) keep the trace."""
     start = time.monotonic()
@@ -217,7 +258,7 @@ def run_drive(job: DriveJob) -> DriveOutcome:
         releases=driver.releases,
         faults=faults,
         limit_violations=result.limit_violations,
-        stops_late=result.stops_late,
+        **stop_accounting(result, trace, cfg.controller.config.stick_deadband),
         crashed=result.crashed,
     )
     if crashed:
@@ -489,7 +530,8 @@ def plot_time_series(
 
 
 def plot_summary(rows: Sequence[dict[str, Any]], path: Path) -> None:
-    """Effort, jerk and path error against v_m, per route, with and without (mean +- std)."""
+    """Effort, jerk and path error against v_m, per route, with and without (mean +- std),
+    and path error against the drive's mean speed (one point per run)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -501,8 +543,8 @@ def plot_summary(rows: Sequence[dict[str, Any]], path: Path) -> None:
         ("path_rms_m", "path error RMS [m]"),
     )
     routes = list(dict.fromkeys(r["route"] for r in rows))
-    fig, axes = plt.subplots(1, len(panels), figsize=(15, 4.5))
-    for ax, (key, label) in zip(axes, panels, strict=True):
+    fig, axes = plt.subplots(1, len(panels) + 1, figsize=(20, 4.5))
+    for ax, (key, label) in zip(axes[:-1], panels, strict=True):
         for route in routes:
             for assist, style in ((False, "--o"), (True, "-s")):
                 v_ms = sorted({r["v_m"] for r in rows if r["route"] == route})
@@ -526,6 +568,29 @@ def plot_summary(rows: Sequence[dict[str, Any]], path: Path) -> None:
         ax.set_xlabel("v_m [m/s]")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
+    # Speed-matched view: a controller that only slowed the chair down would put its points
+    # on the same curve as the unassisted ones, just further left.
+    ax = axes[-1]
+    for route in routes:
+        for assist, marker in ((False, "o"), (True, "s")):
+            pts = [
+                (r.get("mean_speed_mps"), r.get("path_rms_m"))
+                for r in rows
+                if r["route"] == route and r["assist"] == assist
+            ]
+            pts = [(x, y) for x, y in pts if x is not None and y is not None]
+            if pts:
+                ax.scatter(
+                    [x for x, _ in pts],
+                    [y for _, y in pts],
+                    marker=marker,
+                    s=18,
+                    label=f"{route}, {'with' if assist else 'without'}",
+                )
+    ax.set_xlabel("mean speed [m/s]")
+    ax.set_ylabel("path error RMS [m] (one point per drive)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -658,10 +723,12 @@ def main(args: argparse.Namespace) -> int:
             print(f"wrote {p}")
     print(table)
     print(f"wrote {out / 'results.json'}, {out / 'results.md'} ({wall_s:.0f} s)")
-    broken = [r for r in rows if r.get("crashed") or r.get("limit_violations")]
+    broken = [
+        r for r in rows if r.get("crashed") or r.get("limit_violations") or r.get("stops_late")
+    ]
     if broken:
         print(
-            f"wheelassist evaluate: {len(broken)} drive(s) crashed or broke a limit",
+            f"wheelassist evaluate: {len(broken)} drive(s) crashed, broke a limit or stopped late",
             file=sys.stderr,
         )
         return EXIT_FAILURE

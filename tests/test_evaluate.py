@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from daemon.cli import EXIT_CONFIG, EXIT_OK, main
@@ -16,8 +17,10 @@ from daemon.evaluate import (
     lifted_whill,
     ratio,
     results_markdown,
+    stop_accounting,
 )
 from daemon.settings import load_config
+from daemon.simulation import SimResult, StopRecord
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -151,3 +154,28 @@ def test_ratio_edge_cases() -> None:
     assert ratio(3.0, 0.0) == math.inf
     assert math.isnan(ratio(0.0, 0.0))
     assert math.isnan(ratio(math.nan, 1.0))
+
+
+def test_stop_accounting_tells_called_off_stops_apart() -> None:
+    result = SimResult()
+    # Called off: the stick came back out (0.5 > deadband) before the chair stood still.
+    result.stops.append(StopRecord("stick-neutral-or-shutdown", 1_000_000, 1.5, 2000.0, 30_000_000))
+    # Genuinely late: no stick between detection and a standstill 3 s later.
+    result.stops.append(
+        StopRecord("stick-neutral-or-shutdown", 40_000_000, 1.5, 2000.0, 43_000_000)
+    )
+    # On time, a fault stop.
+    result.stops.append(StopRecord("JOYSTICK_TIMEOUT", 50_000_000, 1.0, 2000.0, 51_500_000))
+    t = np.arange(0.0, 60.0, 0.01)
+    forward = np.where((t > 2.0) & (t < 20.0), 0.5, 0.0)
+    trace = np.column_stack([t, *([np.zeros_like(t)] * 5), forward, np.zeros_like(t), t * 0])
+    counts = stop_accounting(result, trace, deadband=0.08)
+    assert counts == {"stops": 3, "stops_resumed": 1, "stops_late": 1, "stops_late_raw": 2}
+    # A record still open when a finished run ends (at standstill): the end bounds it.
+    result.stops.append(StopRecord("stick-neutral-or-shutdown", 58_000_000, 1.0, 2000.0))
+    result.duration_s, result.finished = 59.5, True
+    assert stop_accounting(result, trace, deadband=0.08)["stops_late"] == 1  # 1.5 s: on time
+    result.duration_s = 60.5
+    assert stop_accounting(result, trace, deadband=0.08)["stops_late"] == 2  # 2.5 s: late
+    result.finished = False
+    assert stop_accounting(result, trace, deadband=0.08)["stops_late"] == 2  # never stood
