@@ -8,13 +8,14 @@ a power cycle: two files, each starting with its DAEMON_START); ``--quick`` reco
 sessions. Recordings are cached (see ``cache_dir``): generating an hour takes minutes, replaying
 it seconds.
 
-Replay (``replay_wheelassist``) does what log replay does: every received frame of the log
-into ``DaemonCore.on_frame`` in log order, ``run_tick`` at each recorded tick (the daemon's
-WheelCommand), a fresh core at each DAEMON_START; it also bit-compares the computed
-WheelCommand with the recorded one. ``replay_baseline`` drives ``bench.baseline`` the same
-way. Timing is the process's CPU time (``time.process_time``) around the whole pass, file
-reading included, as for the bare ``LogReader`` pass it is compared with: CPU time, unlike
-wall time, does not count the time other processes on a shared machine held the CPU.
+``replay_tool`` is ``wheelassist replay`` itself (``daemon.replay.replay``). ``replay_wheelassist``
+is the bare core of it: every received frame of the log into ``DaemonCore.on_frame`` in log
+order, ``run_tick`` at each recorded tick (the daemon's WheelCommand), a fresh core at each
+DAEMON_START, the computed WheelCommand bit-compared with the recorded one; so the difference
+between the two is what the replay tool adds. ``replay_baseline`` drives ``bench.baseline``
+like the bare core. Timing is the process's CPU time (``time.process_time``) around the whole
+pass, file reading included, as for the bare ``LogReader`` pass it is compared with: CPU time,
+unlike wall time, does not count the time other processes on a shared machine held the CPU.
 """
 
 from __future__ import annotations
@@ -157,6 +158,25 @@ def read_only(paths: Sequence[Path]) -> ReplayResult:
         for _msg in can.LogReader(str(path)):
             frames += 1
     return ReplayResult(frames, time.process_time() - start, 0, 0)
+
+
+def replay_tool(paths: Sequence[Path]) -> ReplayResult:
+    """``wheelassist replay`` itself (``daemon.replay.replay``, which also compares every frame
+    the daemon sent byte for byte), file by file; mismatches are its differing frames."""
+    from daemon.replay import replay
+    from daemon.settings import load_config
+    from drivers.codec import Codec
+
+    cfg = load_config(None, ["recording.enabled=false"])
+    codec = Codec.from_dbc()
+    frames = ticks = mismatches = 0
+    start = time.process_time()
+    for path in paths:
+        result = replay(path, cfg, keep_ticks=False, codec=codec)
+        frames += result.frames
+        ticks += result.ticks
+        mismatches += sum(result.differing.values()) + (0 if result.identical else 1)
+    return ReplayResult(frames, time.process_time() - start, ticks, mismatches)
 
 
 def replay_wheelassist(paths: Sequence[Path]) -> ReplayResult:

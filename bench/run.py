@@ -154,7 +154,8 @@ def run(quick: bool, out_path: Path, log: Callable[[str], None] = print) -> dict
     log(f"replay: recorded drive of {2 * session_s:.0f} s (cached in {replaybench.cache_dir()})")
     paths = replaybench.ensure_recording(session_s)
     bare = replaybench.read_only(paths)
-    wa = replaybench.replay_wheelassist(paths)
+    wa = replaybench.replay_tool(paths)
+    core = replaybench.replay_wheelassist(paths)
     bl = replaybench.replay_baseline(paths)
     out["replay_drive_s"] = 2 * session_s
     out["replay_frames"] = bare.frames
@@ -164,6 +165,8 @@ def run(quick: bool, out_path: Path, log: Callable[[str], None] = print) -> dict
     out["replay_over_logreader_time.baseline"] = ratio(bl.seconds, bare.seconds)
     out["replay_mismatches.wheelassist"] = wa.mismatches
     out["replay_mismatches.baseline"] = bl.mismatches
+    out["replay_core_frames_per_s.wheelassist"] = core.frames_per_s
+    out["replay_core_mismatches.wheelassist"] = core.mismatches
 
     at_100, at_500, warmup = _segments(quick)
     runs: dict[tuple[str, int], Any] = {
@@ -309,7 +312,7 @@ def summary_lines(out: dict[str, Any]) -> list[str]:
 
     def fmt(v: Any) -> str:
         if isinstance(v, dict):
-            return "/".join(fmt(v[k]) for k in v)
+            return "/".join(fmt(v[k]) for k in ("p50", "p99", "max") if k in v)
         if isinstance(v, bool) or v is None:
             return str(v)
         if isinstance(v, float):

@@ -104,6 +104,7 @@ def test_what_holds_on_any_machine(results: dict[str, Any]) -> None:
     assert results["bench.mode"] == "quick"
     assert results["replay_mismatches.wheelassist"] == 0
     assert results["replay_mismatches.baseline"] == 0
+    assert results["replay_core_mismatches.wheelassist"] == 0
     assert results["replay_frames"] > 5000
     for impl in ("wheelassist", "baseline"):
         assert results[f"cpu_percent_one_core.{impl}"] > 0.0
