@@ -47,7 +47,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from daemon.params import param
-from drivers.whill_sim.joystick import JoystickSample, PoseLike, Route
+from drivers.whill_sim.joystick import (
+    JoystickSample,
+    LetGo,
+    PoseLike,
+    Route,
+    RouteGeometry,
+    RouteProgress,
+    finish_radius_param,
+    release_after_param,
+    release_param,
+    search_window_param,
+    side_per_rad_param,
+    start_delay_param,
+    stop_bearing_param,
+)
 
 NEUTRAL_SAMPLE = JoystickSample(0.0, 0.0, 0)
 
@@ -84,9 +98,7 @@ class HumanDriverParams:
     lookahead_time_s: float = param(
         0.6, unit="s", lo=0.0, hi=5.0, doc="look-ahead grows by this much travel time at speed"
     )
-    side_per_rad: float = param(
-        1.0, unit="1/rad", lo=0.05, hi=10.0, doc="side deflection per rad of bearing, at rest"
-    )
+    side_per_rad: float = side_per_rad_param(1.0)
     overcorrection_per_mps: float = param(
         0.35,
         unit="s/m",
@@ -94,13 +106,7 @@ class HumanDriverParams:
         hi=5.0,
         doc="steering gain growth with perceived speed: K(v) = side_per_rad (1 + this v)",
     )
-    stop_bearing_rad: float = param(
-        1.3,
-        unit="rad",
-        lo=0.1,
-        hi=math.pi,
-        doc="bearing to the aim at which forward fades to zero (turn nearly on the spot)",
-    )
+    stop_bearing_rad: float = stop_bearing_param(1.3)
     comfort_lateral_mps2: float = param(
         1.2,
         unit="m/s^2",
@@ -135,29 +141,11 @@ class HumanDriverParams:
     speed_window_s: float = param(
         0.1, unit="s", lo=0.02, hi=1.0, doc="span of delayed poses the speed is perceived from"
     )
-    finish_radius_m: float = param(
-        0.4, unit="m", lo=0.02, hi=5.0, doc="this close to the end point: stick to neutral"
-    )
-    search_window_m: float = param(
-        3.0,
-        unit="m",
-        lo=0.2,
-        hi=50.0,
-        doc="route length ahead of the last progress searched for the driver's own position",
-    )
-    start_delay_s: float = param(
-        1.0, unit="s", lo=0.0, hi=60.0, doc="stick neutral this long after power-up"
-    )
-    release_after_s: float = param(
-        1.0,
-        unit="s",
-        lo=0.1,
-        hi=60.0,
-        doc="the chair not answering a deflected stick this long: the driver lets go",
-    )
-    release_s: float = param(
-        0.5, unit="s", lo=0.05, hi=10.0, doc="how long the driver holds neutral before retrying"
-    )
+    finish_radius_m: float = finish_radius_param(0.4)
+    search_window_m: float = search_window_param()
+    start_delay_s: float = start_delay_param()
+    release_after_s: float = release_after_param()
+    release_s: float = release_param()
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,11 +156,7 @@ class _Seen:
     psi_rad: float
 
 
-def _wrap(angle_rad: float) -> float:
-    return math.atan2(math.sin(angle_rad), math.cos(angle_rad))
-
-
-class RoutePlan:
+class RoutePlan(RouteGeometry):
     """The route as the driver knows it: arc length, look-ahead points, and a speed plan.
 
     The speed plan is the classic driver-model profile on a 5 cm arc-length grid: the
@@ -185,45 +169,9 @@ class RoutePlan:
     GRID_M = 0.05
 
     def __init__(self, route: Route, params: HumanDriverParams) -> None:
-        points = np.asarray(route, dtype=np.float64)
-        if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 2:
-            raise ValueError("a route is an (n >= 2, 2) array of points")
-        if not np.all(np.isfinite(points)):
-            raise ValueError("a route must be finite")
-        seg = np.diff(points, axis=0)
-        keep = np.concatenate(([True], np.hypot(seg[:, 0], seg[:, 1]) > 1e-12))
-        self.points = points[keep]
-        if self.points.shape[0] < 2:
-            raise ValueError("a route needs two distinct points")
-        self.seg = np.diff(self.points, axis=0)
-        self.seg_len = np.hypot(self.seg[:, 0], self.seg[:, 1])
-        self.s_start = np.concatenate(([0.0], np.cumsum(self.seg_len)))
-        self.length_m = float(self.s_start[-1])
+        super().__init__(route)
         self._p = params
         self.grid_s, self.plan_mps = self._speed_plan()
-
-    def point_at(self, s_m: float) -> tuple[float, float]:
-        s_m = min(self.length_m, max(0.0, s_m))
-        i = int(np.searchsorted(self.s_start, s_m, side="right")) - 1
-        i = min(max(i, 0), len(self.seg_len) - 1)
-        frac = (s_m - self.s_start[i]) / self.seg_len[i]
-        x, y = self.points[i] + frac * self.seg[i]
-        return float(x), float(y)
-
-    def project(self, x_m: float, y_m: float, from_s_m: float) -> float:
-        """Arc length of the closest route point in ``search_window_m`` ahead of from_s_m."""
-        first = int(np.searchsorted(self.s_start, from_s_m, side="right")) - 1
-        first = min(max(first, 0), len(self.seg_len) - 1)
-        last = int(np.searchsorted(self.s_start, from_s_m + self._p.search_window_m, "right"))
-        last = min(max(last, first + 1), len(self.seg_len))
-        a = self.points[first:last]
-        d = self.seg[first:last]
-        length = self.seg_len[first:last]
-        here = np.array([x_m, y_m])
-        u = np.clip(np.einsum("ij,ij->i", here - a, d) / (length * length), 0.0, 1.0)
-        dist2 = np.sum((a + u[:, None] * d - here) ** 2, axis=1)
-        k = int(np.argmin(dist2))
-        return float(self.s_start[first + k] + u[k] * length[k])
 
     def planned_speed_mps(self, s_m: float) -> float:
         return float(np.interp(s_m, self.grid_s, self.plan_mps))
@@ -262,17 +210,13 @@ class HumanDriver:
     ) -> None:
         self._p = params if params is not None else HumanDriverParams()
         self._plan = RoutePlan(route, self._p)
+        self._route = RouteProgress(self._plan, self._p)
+        self._hand = LetGo(self._p)
         self._rng = rng if rng is not None else np.random.default_rng(0)
         self._seen: deque[_Seen] = deque()
-        self._progress_m = 0.0
         self._stick = [0.0, 0.0]  # (forward, side) as the hand holds it
         self._noise = [0.0, 0.0]
         self._last_t_us: int | None = None
-        self._t0_us: int | None = None
-        self._unanswered_since_us: int | None = None
-        self._released_until_us = 0
-        self._finished = False
-        self.releases = 0
         self.perceived_speed_mps = 0.0
         self.intended = (0.0, 0.0)
 
@@ -282,11 +226,11 @@ class HumanDriver:
 
     @property
     def finished(self) -> bool:
-        return self._finished
+        return self._route.finished
 
     @property
     def progress_m(self) -> float:
-        return self._progress_m
+        return self._route.progress_m
 
     @property
     def length_m(self) -> float:
@@ -295,6 +239,11 @@ class HumanDriver:
     @property
     def plan(self) -> RoutePlan:
         return self._plan
+
+    @property
+    def releases(self) -> int:
+        """How many times the driver let go of a stick the chair did not answer."""
+        return self._hand.releases
 
     # ------------------------------------------------------------------ perception
 
@@ -332,50 +281,26 @@ class HumanDriver:
 
     def _intent(self, seen: _Seen, speed_mps: float) -> tuple[float, float]:
         """The deflection the driver means to hold, from what they saw."""
-        p, plan = self._p, self._plan
-        self._progress_m = max(self._progress_m, plan.project(seen.x_m, seen.y_m, self._progress_m))
-        end_x, end_y = plan.point_at(plan.length_m)
-        near_end = plan.length_m - self._progress_m <= p.search_window_m
-        if self._progress_m >= plan.length_m or (
-            near_end and math.hypot(end_x - seen.x_m, end_y - seen.y_m) <= p.finish_radius_m
-        ):
-            self._finished = True
-        if self._finished:
+        p, plan, route = self._p, self._plan, self._route
+        if route.update(seen.x_m, seen.y_m):
             return 0.0, 0.0
         speed = max(0.0, speed_mps)
         look_m = p.lookahead_base_m + p.lookahead_time_s * speed
-        aim_x, aim_y = plan.point_at(self._progress_m + look_m)
-        bearing = _wrap(math.atan2(aim_y - seen.y_m, aim_x - seen.x_m) - seen.psi_rad)
+        bearing = route.bearing_rad(seen.x_m, seen.y_m, seen.psi_rad, look_m)
         gain = p.side_per_rad * (1.0 + p.overcorrection_per_mps * speed)
         side = -gain * bearing
-        v_plan = plan.planned_speed_mps(self._progress_m + p.speed_preview_s * speed)
+        v_plan = plan.planned_speed_mps(route.progress_m + p.speed_preview_s * speed)
         forward = v_plan / p.v_m_mps + p.speed_gain_per_mps * (v_plan - speed_mps)
         forward = min(1.0, max(0.0, forward))
         forward *= max(0.0, 1.0 - abs(bearing) / p.stop_bearing_rad)
         return forward, side
 
-    def _answering(self, t_us: int, speed_mps: float, yaw_rate_radps: float) -> bool:
-        """False while the driver holds neutral: at power-up, and after the chair has not
-        answered a deflected stick for ``release_after_s`` (a fault stop), for ``release_s``."""
-        p = self._p
-        if self._t0_us is None:
-            self._t0_us = t_us
-        if t_us - self._t0_us < p.start_delay_s * 1e6 or t_us < self._released_until_us:
-            self._unanswered_since_us = None
-            return False
-        deflected = math.hypot(*self._stick) > 0.3
+    def _driving(self, t_us: int, speed_mps: float, yaw_rate_radps: float) -> bool:
+        """False while the driver holds neutral (``LetGo``); a finished driver has nothing
+        more to ask of the chair, so its stopping is no reason to let go."""
+        deflected = math.hypot(*self._stick) > 0.3 and not self._route.finished
         moving = abs(speed_mps) > 0.03 or abs(yaw_rate_radps) > 0.05
-        if not deflected or moving or self._finished:
-            self._unanswered_since_us = None
-            return True
-        if self._unanswered_since_us is None:
-            self._unanswered_since_us = t_us
-        if t_us - self._unanswered_since_us >= p.release_after_s * 1e6:
-            self._released_until_us = t_us + round(p.release_s * 1e6)
-            self._unanswered_since_us = None
-            self.releases += 1
-            return False
-        return True
+        return self._hand.driving(t_us, deflected=deflected, moving=moving)
 
     # ------------------------------------------------------------------ acting
 
@@ -388,7 +313,7 @@ class HumanDriver:
         else:
             seen, speed, yaw_rate = perceived
         self.perceived_speed_mps = speed
-        if not self._answering(t_us, speed, yaw_rate):
+        if not self._driving(t_us, speed, yaw_rate):
             # A released stick springs back to centre at once; the hand is off it (no tremor).
             self._stick = [0.0, 0.0]
             self._noise = [0.0, 0.0]
@@ -396,7 +321,7 @@ class HumanDriver:
             return NEUTRAL_SAMPLE
         if seen is not None:
             self.intended = self._intent(seen, speed)
-        if self._finished:
+        if self._route.finished:
             self._stick = [0.0, 0.0]
             return NEUTRAL_SAMPLE
         p = self._p

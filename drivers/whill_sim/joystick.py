@@ -15,7 +15,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -112,6 +112,230 @@ class ScriptedJoystick:
         return JoystickSample(forward, side, buttons)
 
 
+# ------------------------------------------------------------------ shared by route users
+#
+# ``RouteFollower`` (below) and ``HumanDriver`` (driver.py) know a route the same way (arc
+# length, the point at a length, their own projection on it, when they are done) and take
+# their hand off the stick by the same rule. What they share is here once: the habits as
+# parameter declarations (each user class picks its own default only where the two differ)
+# and as ``RouteUserHabits``, the route as ``RouteGeometry`` and ``RouteProgress``, the hand
+# as ``LetGo``.
+
+
+class RouteUserHabits(Protocol):
+    """The habits every route user has (``RouteFollowerParams``, ``HumanDriverParams``)."""
+
+    @property
+    def finish_radius_m(self) -> float: ...
+
+    @property
+    def search_window_m(self) -> float: ...
+
+    @property
+    def start_delay_s(self) -> float: ...
+
+    @property
+    def release_after_s(self) -> float: ...
+
+    @property
+    def release_s(self) -> float: ...
+
+
+def side_per_rad_param(default_per_rad: float) -> Any:
+    """A user's ``side_per_rad`` field."""
+    return param(
+        default_per_rad,
+        unit="1/rad",
+        lo=0.05,
+        hi=10.0,
+        doc="side deflection per rad of bearing to the aim (at rest)",
+    )
+
+
+def stop_bearing_param(default_rad: float) -> Any:
+    """A user's ``stop_bearing_rad`` field."""
+    return param(
+        default_rad,
+        unit="rad",
+        lo=0.1,
+        hi=math.pi,
+        doc="bearing to the aim at which forward fades to zero (turn nearly on the spot)",
+    )
+
+
+def finish_radius_param(default_m: float) -> Any:
+    """A user's ``finish_radius_m`` field."""
+    return param(
+        default_m, unit="m", lo=0.02, hi=5.0, doc="this close to the end point: stick to neutral"
+    )
+
+
+def search_window_param() -> Any:
+    """A user's ``search_window_m`` field."""
+    return param(
+        3.0,
+        unit="m",
+        lo=0.2,
+        hi=50.0,
+        doc="route length ahead of the last progress searched for the user's own position",
+    )
+
+
+def start_delay_param() -> Any:
+    """A user's ``start_delay_s`` field."""
+    return param(
+        1.0,
+        unit="s",
+        lo=0.0,
+        hi=60.0,
+        doc="the stick stays neutral this long after power-up (the chair comes up first)",
+    )
+
+
+def release_after_param() -> Any:
+    """A user's ``release_after_s`` field."""
+    return param(
+        1.0,
+        unit="s",
+        lo=0.1,
+        hi=60.0,
+        doc="the chair not answering a deflected stick this long: the user lets go",
+    )
+
+
+def release_param() -> Any:
+    """A user's ``release_s`` field."""
+    return param(
+        0.5, unit="s", lo=0.05, hi=10.0, doc="how long the user holds neutral before trying again"
+    )
+
+
+class RouteGeometry:
+    """A route as a polyline with arc length, repeated points dropped."""
+
+    def __init__(self, route: Route) -> None:
+        points = np.asarray(route, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 2:
+            raise ValueError("a route is an (n >= 2, 2) array of points")
+        if not np.all(np.isfinite(points)):
+            raise ValueError("a route must be finite")
+        seg = np.diff(points, axis=0)
+        keep = np.concatenate(([True], np.hypot(seg[:, 0], seg[:, 1]) > 1e-12))
+        self.points = points[keep]
+        if self.points.shape[0] < 2:
+            raise ValueError("a route needs two distinct points")
+        self.seg = np.diff(self.points, axis=0)
+        self.seg_len = np.hypot(self.seg[:, 0], self.seg[:, 1])
+        self.s_start = np.concatenate(([0.0], np.cumsum(self.seg_len)))
+        self.length_m = float(self.s_start[-1])
+
+    def point_at(self, s_m: float) -> tuple[float, float]:
+        """The route point at arc length ``s_m`` (clamped to the route)."""
+        s_m = min(self.length_m, max(0.0, s_m))
+        i = int(np.searchsorted(self.s_start, s_m, side="right")) - 1
+        i = min(max(i, 0), len(self.seg_len) - 1)
+        frac = (s_m - self.s_start[i]) / self.seg_len[i]
+        x, y = self.points[i] + frac * self.seg[i]
+        return float(x), float(y)
+
+    def project(self, x_m: float, y_m: float, from_s_m: float, window_m: float) -> float:
+        """Arc length of the closest route point in the ``window_m`` of route from from_s_m."""
+        first = int(np.searchsorted(self.s_start, from_s_m, side="right")) - 1
+        first = min(max(first, 0), len(self.seg_len) - 1)
+        last = int(np.searchsorted(self.s_start, from_s_m + window_m, side="right"))
+        last = min(max(last, first + 1), len(self.seg_len))
+        a = self.points[first:last]
+        d = self.seg[first:last]
+        length = self.seg_len[first:last]
+        here = np.array([x_m, y_m])
+        u = np.clip(np.einsum("ij,ij->i", here - a, d) / (length * length), 0.0, 1.0)
+        dist2 = np.sum((a + u[:, None] * d - here) ** 2, axis=1)
+        k = int(np.argmin(dist2))
+        return float(self.s_start[first + k] + u[k] * length[k])
+
+
+class RouteProgress:
+    """How far along a route its user is, and whether they are done.
+
+    Progress only moves forward and is searched within ``search_window_m`` of route ahead of
+    the last, so a route that crosses itself (the figure-eight) is followed in order. The user
+    is done, for good, at the route's end or within ``finish_radius_m`` of its end point once
+    that is within the search window.
+    """
+
+    def __init__(self, geometry: RouteGeometry, habits: RouteUserHabits) -> None:
+        self.geometry = geometry
+        self._window_m = habits.search_window_m
+        self._finish_radius_m = habits.finish_radius_m
+        self.progress_m = 0.0
+        self.finished = False
+
+    @property
+    def remaining_m(self) -> float:
+        return self.geometry.length_m - self.progress_m
+
+    def update(self, x_m: float, y_m: float) -> bool:
+        """Move the progress to the user's position (x_m, y_m); True once finished."""
+        g = self.geometry
+        self.progress_m = max(self.progress_m, g.project(x_m, y_m, self.progress_m, self._window_m))
+        end_x, end_y = g.point_at(g.length_m)
+        near_end = self.remaining_m <= self._window_m
+        if self.progress_m >= g.length_m or (
+            near_end and math.hypot(end_x - x_m, end_y - y_m) <= self._finish_radius_m
+        ):
+            self.finished = True
+        return self.finished
+
+    def bearing_rad(self, x_m: float, y_m: float, psi_rad: float, lookahead_m: float) -> float:
+        """Bearing, in (-pi, pi] from the heading psi_rad, of the route point ``lookahead_m``
+        beyond the progress (positive: to the left)."""
+        aim_x, aim_y = self.geometry.point_at(self.progress_m + lookahead_m)
+        bearing = math.atan2(aim_y - y_m, aim_x - x_m) - psi_rad
+        return math.atan2(math.sin(bearing), math.cos(bearing))
+
+
+class LetGo:
+    """When a simulated user's hand is off the stick (the stick springs back to neutral).
+
+    Off for ``start_delay_s`` after the first sample (power-up: the chair comes up first) and
+    for ``release_s`` after the chair has not answered a deflected stick for
+    ``release_after_s``: people let go when the chair stops answering (a fault stop) and try
+    again after a moment, which is also what a latched fault waits for.
+    """
+
+    def __init__(self, habits: RouteUserHabits) -> None:
+        self._start_delay_us = habits.start_delay_s * 1e6
+        self._release_after_us = habits.release_after_s * 1e6
+        self._release_us = round(habits.release_s * 1e6)
+        self._t0_us: int | None = None
+        self._unanswered_since_us: int | None = None
+        self._released_until_us = 0
+        self.releases = 0
+
+    def driving(self, t_us: int, *, deflected: bool, moving: bool) -> bool:
+        """False while the hand is off the stick. ``deflected``: the user holds the stick off
+        centre; ``moving``: the chair (as the user sees it) moves."""
+        if self._t0_us is None:
+            self._t0_us = t_us
+        if t_us - self._t0_us < self._start_delay_us or t_us < self._released_until_us:
+            self._unanswered_since_us = None
+            return False
+        if not deflected or moving:
+            self._unanswered_since_us = None
+            return True
+        if self._unanswered_since_us is None:
+            self._unanswered_since_us = t_us
+        if t_us - self._unanswered_since_us >= self._release_after_us:
+            self._released_until_us = t_us + self._release_us
+            self._unanswered_since_us = None
+            self.releases += 1
+            return False
+        return True
+
+
+# ------------------------------------------------------------------ the route follower
+
+
 @dataclass(frozen=True, slots=True)
 class RouteFollowerParams:
     """A simulated driver's habits (not the daemon's: it never sees these)."""
@@ -122,16 +346,8 @@ class RouteFollowerParams:
     cruise_forward: float = param(
         0.8, lo=0.0, hi=1.0, doc="forward deflection the user holds on a straight"
     )
-    side_per_rad: float = param(
-        1.2, unit="1/rad", lo=0.05, hi=10.0, doc="side deflection per rad of bearing to the aim"
-    )
-    stop_bearing_rad: float = param(
-        1.2,
-        unit="rad",
-        lo=0.1,
-        hi=math.pi,
-        doc="bearing to the aim at which the user lets forward go to zero to turn in place",
-    )
+    side_per_rad: float = side_per_rad_param(1.2)
+    stop_bearing_rad: float = stop_bearing_param(1.2)
     stick_rate_per_s: float = param(
         2.5, unit="1/s", lo=0.1, hi=100.0, doc="fastest stick movement on each axis"
     )
@@ -141,33 +357,11 @@ class RouteFollowerParams:
     end_forward_fraction: float = param(
         0.25, lo=0.05, hi=1.0, doc="share of cruise_forward left when arriving at the end"
     )
-    finish_radius_m: float = param(
-        0.3, unit="m", lo=0.02, hi=5.0, doc="this close to the end point: stick to neutral"
-    )
-    search_window_m: float = param(
-        3.0,
-        unit="m",
-        lo=0.2,
-        hi=50.0,
-        doc="route length ahead of the last progress searched for the user's own position",
-    )
-    start_delay_s: float = param(
-        1.0,
-        unit="s",
-        lo=0.0,
-        hi=60.0,
-        doc="the stick stays neutral this long after power-up (the chair comes up first)",
-    )
-    release_after_s: float = param(
-        1.0,
-        unit="s",
-        lo=0.1,
-        hi=60.0,
-        doc="the chair not answering a deflected stick this long: the user lets go",
-    )
-    release_s: float = param(
-        0.5, unit="s", lo=0.05, hi=10.0, doc="how long the user holds neutral before trying again"
-    )
+    finish_radius_m: float = finish_radius_param(0.3)
+    search_window_m: float = search_window_param()
+    start_delay_s: float = start_delay_param()
+    release_after_s: float = release_after_param()
+    release_s: float = release_param()
 
 
 class RouteFollower:
@@ -175,137 +369,81 @@ class RouteFollower:
 
     It starts from neutral, moves the stick at a limited rate, aims at the route point
     ``lookahead_m`` beyond its own projection on the route, eases off in sharp bearings and
-    near the end, and returns to neutral (for good) once at the route's end. Progress along
-    the route only moves forward and is searched within a window, so a route that crosses
-    itself (the figure-eight) is followed in order.
+    near the end, and returns to neutral (for good) once at the route's end (``RouteProgress``).
+    It lets go of the stick by the ``LetGo`` rule, counting as unanswered a deflection beyond
+    0.3 and a smaller one the hand has settled on, while the chair stands.
     """
 
     def __init__(self, route: Route, params: RouteFollowerParams | None = None) -> None:
-        points = np.asarray(route, dtype=np.float64)
-        if points.ndim != 2 or points.shape[1] != 2 or points.shape[0] < 2:
-            raise ValueError("a route is an (n >= 2, 2) array of points")
-        if not np.all(np.isfinite(points)):
-            raise ValueError("a route must be finite")
-        seg = np.diff(points, axis=0)
-        seg_len = np.hypot(seg[:, 0], seg[:, 1])
-        keep = np.concatenate(([True], seg_len > 1e-12))
-        self._points = points[keep]
-        if self._points.shape[0] < 2:
-            raise ValueError("a route needs two distinct points")
-        self._seg = np.diff(self._points, axis=0)
-        self._seg_len = np.hypot(self._seg[:, 0], self._seg[:, 1])
-        self._s_start = np.concatenate(([0.0], np.cumsum(self._seg_len)))
-        self._length_m = float(self._s_start[-1])
         self._p = params if params is not None else RouteFollowerParams()
-        self._progress_m = 0.0
+        self._route = RouteProgress(RouteGeometry(route), self._p)
+        self._hand = LetGo(self._p)
         self._forward = 0.0
         self._side = 0.0
+        self._settled = False  # the stick is where the user means it (not in transit)
         self._last_t_us: int | None = None
-        self._t0_us: int | None = None
-        self._unanswered_since_us: int | None = None
-        self._released_until_us = 0
-        self._finished = False
-        self.releases = 0
 
     @property
     def finished(self) -> bool:
-        return self._finished
+        return self._route.finished
 
     @property
     def progress_m(self) -> float:
-        return self._progress_m
+        return self._route.progress_m
 
     @property
     def length_m(self) -> float:
-        return self._length_m
+        return self._route.geometry.length_m
+
+    @property
+    def releases(self) -> int:
+        """How many times the user let go of a stick the chair did not answer."""
+        return self._hand.releases
 
     def point_at(self, s_m: float) -> tuple[float, float]:
         """The route point at arc length ``s_m`` (clamped to the route)."""
-        s_m = min(self._length_m, max(0.0, s_m))
-        i = int(np.searchsorted(self._s_start, s_m, side="right")) - 1
-        i = min(i, len(self._seg_len) - 1)
-        frac = (s_m - self._s_start[i]) / self._seg_len[i]
-        x, y = self._points[i] + frac * self._seg[i]
-        return float(x), float(y)
-
-    def _project(self, x_m: float, y_m: float) -> float:
-        """Arc length of the closest route point within the search window ahead."""
-        first = int(np.searchsorted(self._s_start, self._progress_m, side="right")) - 1
-        first = min(max(first, 0), len(self._seg_len) - 1)
-        end_s = self._progress_m + self._p.search_window_m
-        last = int(np.searchsorted(self._s_start, end_s, side="right"))
-        last = min(max(last, first + 1), len(self._seg_len))
-        a = self._points[first:last]
-        d = self._seg[first:last]
-        length = self._seg_len[first:last]
-        rel = np.array([x_m, y_m]) - a
-        u = np.clip(np.einsum("ij,ij->i", rel, d) / (length * length), 0.0, 1.0)
-        closest = a + u[:, None] * d
-        dist2 = np.sum((closest - np.array([x_m, y_m])) ** 2, axis=1)
-        k = int(np.argmin(dist2))
-        return float(self._s_start[first + k] + u[k] * length[k])
+        return self._route.geometry.point_at(s_m)
 
     def _target(self, truth: PoseLike) -> tuple[float, float]:
         x, y, psi = truth.x_m, truth.y_m, truth.psi_rad
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(psi)):
             return 0.0, 0.0
         p = self._p
-        self._progress_m = max(self._progress_m, self._project(x, y))
-        end_x, end_y = self.point_at(self._length_m)
-        remaining_m = self._length_m - self._progress_m
-        near_end = remaining_m <= p.search_window_m
-        if self._progress_m >= self._length_m or (
-            near_end and math.hypot(end_x - x, end_y - y) <= p.finish_radius_m
-        ):
-            self._finished = True
-        if self._finished:
+        if self._route.update(x, y):
             return 0.0, 0.0
-        aim_x, aim_y = self.point_at(self._progress_m + p.lookahead_m)
-        bearing = math.atan2(aim_y - y, aim_x - x) - psi
-        bearing = math.atan2(math.sin(bearing), math.cos(bearing))
+        bearing = self._route.bearing_rad(x, y, psi, p.lookahead_m)
         forward = p.cruise_forward * max(0.0, 1.0 - abs(bearing) / p.stop_bearing_rad)
         if p.slow_down_m > 0.0:
-            ease = min(1.0, remaining_m / p.slow_down_m)
+            ease = min(1.0, self._route.remaining_m / p.slow_down_m)
             forward *= max(p.end_forward_fraction, ease)
         side = _clamp_unit(-p.side_per_rad * bearing)
         return forward, side
 
-    def _answering(self, t_us: int, truth: PoseLike) -> bool:
-        """False once a deflected stick has moved the chair for ``release_after_s``: people
-        let go when the chair stops answering (a fault stop) and try again after a moment."""
-        if self._t0_us is None:
-            self._t0_us = t_us
-        if t_us - self._t0_us < self._p.start_delay_s * 1e6 or t_us < self._released_until_us:
-            self._unanswered_since_us = None
-            return False
-        deflected = math.hypot(self._forward, self._side) > 0.3
+    def sample(self, t_us: int, truth: PoseLike) -> JoystickSample:
+        # Unanswered: a stick beyond 0.3 from the moment it is there, and a smaller one once
+        # the hand has settled on it. Easing off for the route's end the follower holds 0.2,
+        # beyond the daemon's 0.08 deadband: a fault latched there waits for a neutral stick,
+        # and a follower that let go of large deflections only would wait for it for good.
+        radius = math.hypot(self._forward, self._side)
+        deflected = radius > 0.3 or (radius > 0.0 and self._settled)
         moving = (
             abs(getattr(truth, "v_mps", 1.0)) > 0.02
             or abs(getattr(truth, "omega_radps", 0.0)) > 0.05
         )
-        if not deflected or moving:
-            self._unanswered_since_us = None
-            return True
-        if self._unanswered_since_us is None:
-            self._unanswered_since_us = t_us
-        if t_us - self._unanswered_since_us >= self._p.release_after_s * 1e6:
-            self._released_until_us = t_us + round(self._p.release_s * 1e6)
-            self._unanswered_since_us = None
-            self.releases += 1
-            return False
-        return True
-
-    def sample(self, t_us: int, truth: PoseLike) -> JoystickSample:
-        if self._answering(t_us, truth):
+        if self._hand.driving(t_us, deflected=deflected, moving=moving):
             target_forward, target_side = self._target(truth)
         else:
             # Let go: a real hand releases at once (the stick springs back to centre).
             self._forward = self._side = 0.0
+            self._settled = False
             self._last_t_us = t_us
             return JoystickSample(0.0, 0.0, 0)
         dt_s = 0.0 if self._last_t_us is None else max(0.0, (t_us - self._last_t_us) * 1e-6)
         self._last_t_us = t_us
         step = self._p.stick_rate_per_s * dt_s
+        self._settled = (
+            abs(target_forward - self._forward) <= step and abs(target_side - self._side) <= step
+        )
         self._forward += min(step, max(-step, target_forward - self._forward))
         self._side += min(step, max(-step, target_side - self._side))
         return JoystickSample(self._forward, self._side, 0)
