@@ -23,9 +23,9 @@ then measures for ``duration_s``:
 
 Instrumentation, identical in cost for both daemons (a few clock reads and array stores per
 tick, one dictionary store per joystick frame): wheelassist's ``Ticker`` is replaced, for the
-run, by a subclass that records each ``wait()``; ``TimedService`` wraps its source's ``read``
-and its sender's ``send`` (the daemon's code is not changed); the baseline's ``on_tick`` hook
-and ``on_message_received`` are overridden.
+run, by a subclass that records each ``wait()``; ``TimedService`` wraps its source's ``poll``
+(what each tick takes in) and its sender's ``send`` (the daemon's code is not changed); the
+baseline's ``on_tick`` hook and ``on_message_received`` are overridden.
 """
 
 from __future__ import annotations
@@ -133,14 +133,18 @@ def _wheelassist(cfg: Any, log: TickLog, joystick_id: int, wheel_id: int) -> Har
             super()._open()
             source, sender = self._source, self._sender
             assert source is not None and sender is not None
-            read, send = source.read, sender.send
+            poll, send = source.poll, sender.send
             state_of = self.core
 
-            async def timed_read(timeout_s: float) -> Any:
-                item = await read(timeout_s)
-                if type(item) is Frame and item.arbitration_id == joystick_id:
-                    log.joystick_frame(item.t_us, item.bus_timestamp_us)
-                return item
+            service = self
+
+            def timed_poll() -> Any:
+                items = poll()
+                floor_us = service._stamp_floor_us  # the stamp the core will see (_ingest)
+                for item in items:
+                    if type(item) is Frame and item.arbitration_id == joystick_id:
+                        log.joystick_frame(max(item.t_us, floor_us), item.bus_timestamp_us)
+                return items
 
             def timed_send(arbitration_id: int, data: bytes, **kw: Any) -> Any:
                 err = send(arbitration_id, data, **kw)
@@ -149,7 +153,7 @@ def _wheelassist(cfg: Any, log: TickLog, joystick_id: int, wheel_id: int) -> Har
                     log.sent_now(None if joy is None else joy.t_us)
                 return err
 
-            source.read = timed_read  # type: ignore[method-assign]
+            source.poll = timed_poll  # type: ignore[method-assign]
             sender.send = timed_send  # type: ignore[method-assign]
 
     service = TimedService(cfg, bus=bus, notifier=Notifier(""))

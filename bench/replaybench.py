@@ -82,14 +82,24 @@ def drive_script(duration_s: float, seed: int) -> list[tuple[float, float, float
     return rows
 
 
-def _dbc_digest() -> str:
+def _code_digest() -> str:
+    """The DBC and every source file of the two packages: a recording is bit-compared on
+    replay, so any change of the daemon's behaviour (a preset, a monitor) must regenerate it."""
+    import daemon
+    import drivers
     from drivers.dbc import DBC_PATH
 
-    return hashlib.sha256(DBC_PATH.read_bytes()).hexdigest()[:12]
+    digest = hashlib.sha256(DBC_PATH.read_bytes())
+    for package in (daemon, drivers):
+        root = Path(str(package.__file__)).parent
+        for source in sorted(root.rglob("*.py")):
+            digest.update(str(source.relative_to(root)).encode())
+            digest.update(source.read_bytes())
+    return digest.hexdigest()[:12]
 
 
 def recording_paths(session_s: float) -> list[Path]:
-    key = f"v{GENERATOR_VERSION}-{_dbc_digest()}-{int(session_s)}s"
+    key = f"v{GENERATOR_VERSION}-{_code_digest()}-{int(session_s)}s"
     return [cache_dir() / f"drive-{key}-{i}.blf" for i in range(len(SESSION_SEED))]
 
 

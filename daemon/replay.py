@@ -409,21 +409,6 @@ def _size(path: Path) -> int:
 # ---------------------------------------------------------------------------- replay
 
 
-class _ReplayTransmitter(Transmitter):
-    """A transmitter whose alive counters can be set to continue a log's."""
-
-    __slots__ = ()
-
-    def set_next(self, name: str, counter: int) -> None:
-        # Transmitter exposes no setter: step the shared counter table from 0 to ``counter``.
-        self._counters.reset(name)
-        for _ in range(counter % COUNTER_MODULO):
-            self._counters.next(name)
-
-    def peek(self, name: str) -> int:
-        return self._counters.peek(name)
-
-
 @dataclass(slots=True)
 class _Candidate:
     """Tick k, a possible re-establishment point, waiting for its logged status frames."""
@@ -444,6 +429,7 @@ def warmup_us(settings: Settings) -> int:
         mon.imu_stuck_ms,
         mon.imu_disagree_ms,
         mon.motor_mismatch_ms,
+        mon.yaw_mismatch_ms,
         1000.0 / tm.status_hz,
         REJECT_WINDOW_US / 1000.0,
         est.standstill_hold_s * 1000.0,
@@ -506,15 +492,11 @@ class _Replay:
         self.held: tuple[int, bytes, float, int] | None = None
 
     def _new_core(self) -> DaemonCore:
-        core = DaemonCore(self.settings, self.codec)
-        core.transmitter = _ReplayTransmitter(self.codec)
-        return core
+        return DaemonCore(self.settings, self.codec)
 
     @property
-    def tx(self) -> _ReplayTransmitter:
-        tx = self.core.transmitter
-        assert isinstance(tx, _ReplayTransmitter)
-        return tx
+    def tx(self) -> Transmitter:
+        return self.core.transmitter
 
     # ---------------------------------------------------------------- the daemon's records
 
@@ -743,15 +725,21 @@ class _Replay:
 
     def _establish(self, cand: _Candidate, status: dict[str, float]) -> None:
         tx = self.tx
-        tx.set_next("WheelCommand", cand.wheel_counter + 1)
+        tx.set_counter("WheelCommand", (cand.wheel_counter + 1) % COUNTER_MODULO)
         if self.logged_status is not None:
-            tx.set_next("AssistStatus", self._counter("AssistStatus", self.logged_status) + 1)
+            tx.set_counter(
+                "AssistStatus",
+                (self._counter("AssistStatus", self.logged_status) + 1) % COUNTER_MODULO,
+            )
         if self.logged_state is not None:
-            tx.set_next("AssistState", self._counter("AssistState", self.logged_state) + 1)
+            tx.set_counter(
+                "AssistState",
+                (self._counter("AssistState", self.logged_state) + 1) % COUNTER_MODULO,
+            )
         if self.pending:
-            tx.set_next("LogEvent", self._counter("LogEvent", self.pending[0]))
+            tx.set_counter("LogEvent", self._counter("LogEvent", self.pending[0]) % COUNTER_MODULO)
         elif self.last_log_counter is not None:
-            tx.set_next("LogEvent", self.last_log_counter + 1)
+            tx.set_counter("LogEvent", (self.last_log_counter + 1) % COUNTER_MODULO)
         else:
             self.logevent_sync = True
         state = self.core.state
@@ -806,7 +794,7 @@ class _Replay:
                 _with_counter(self.codec, d, (c("LogEvent", d) + shift) % COUNTER_MODULO)
                 for d in computed
             ]
-            self.tx.set_next("LogEvent", self.tx.peek("LogEvent") + shift)
+            self.tx.set_counter("LogEvent", (self.tx.counter("LogEvent") + shift) % COUNTER_MODULO)
             self.logevent_sync = False
         for i in range(max(len(computed), len(logged))):
             self._compare(

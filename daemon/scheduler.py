@@ -1,12 +1,22 @@
 """Drift-free periodic scheduling for the control tick, on a monotonic clock.
 
 Deadlines are ``start + k * period`` (never ``last + period``), so lateness does not accumulate.
-asyncio's epoll waits round their timeouts up to whole milliseconds, which alone would make
-every tick up to 1 ms late; the ticker therefore wakes ``early_wake_us`` before the deadline and
-sleeps the remainder with ``time.sleep`` (clock_nanosleep, sub-millisecond accurate), blocking the
-loop for at most that short remainder. A tick later than half a period is counted as missed;
-when the loop fell behind by whole periods, those deadlines are skipped rather than run in a
-burst (a burst of stale ticks would only send stale commands).
+Each ``wait`` gives the event loop one turn (``asyncio.sleep(0)``: whatever is ready runs,
+signal handlers and the bus supervisor included) and then sleeps to the deadline with
+``time.sleep`` (clock_nanosleep, sub-millisecond accurate), blocking the loop until then.
+
+Why not an asyncio timer: epoll waits round their timeouts up to whole milliseconds, and the
+conversion rounds up twice (asyncio passes ``ceil(t * 1e3) * 1e-3`` on, and for 9 ms that is
+0.009000000000000001 s, which epoll gets as 10 ms), so a tick slept in the loop starts up to
+2 ms late. Sleeping coarsely in the loop and the rest in clock_nanosleep avoids that but wakes
+the thread twice per tick, and on the machine the benchmark runs on a wake-up cost about
+100 us of CPU, a quarter of a tick's own work. Nothing else on the loop needs to be served
+sooner than within one period: frames are read by their own thread
+(``drivers.bus.AsyncFrameSource``) and taken in by the tick.
+
+A tick later than half a period is counted as missed; when the loop fell behind by whole
+periods, those deadlines are skipped rather than run in a burst (a burst of stale ticks would
+only send stale commands).
 """
 
 from __future__ import annotations
@@ -37,18 +47,11 @@ class TickTiming:
 
 
 class Ticker:
-    def __init__(
-        self,
-        period_us: int,
-        *,
-        clock: Clock = monotonic_us,
-        early_wake_us: int = 1500,
-    ) -> None:
+    def __init__(self, period_us: int, *, clock: Clock = monotonic_us) -> None:
         if period_us <= 0:
             raise ValueError("period_us must be positive")
         self.period_us = period_us
         self._clock = clock
-        self._early_wake_us = min(early_wake_us, period_us // 2)
         self._start_us: int | None = None
         self._index = 0
         self.missed = 0
@@ -66,9 +69,7 @@ class Ticker:
             self.skipped += behind
             self._index += behind
             deadline = self._start_us + self._index * self.period_us
-        coarse_s = (deadline - now - self._early_wake_us) / 1e6
-        if coarse_s > 0:
-            await asyncio.sleep(coarse_s)
+        await asyncio.sleep(0)
         remaining_us = deadline - self._clock()
         if remaining_us > 0:
             time.sleep(remaining_us / 1e6)

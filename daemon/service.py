@@ -1,12 +1,20 @@
 """``wheelassist run``: the asyncio service on the chair's CAN bus.
 
 One event loop, three jobs:
-- the reader: frames from ``drivers.bus.AsyncFrameSource`` (a guarded reader thread) go into
-  ``DaemonCore.on_frame`` (E2E check, decode) as they arrive;
 - the ticker: at ``timing.tick_hz`` on the monotonic clock (``daemon.scheduler.Ticker``,
-  drift-free), ``DaemonCore.run_tick`` decides and the loop sends its ``WheelCommand`` (and the
-  10 Hz status frames) with ``FrameSender``; nothing else ever sends wheel commands, and
-  never through ``send_periodic``, so a stalled loop falls silent and the chair brakes;
+  drift-free), each tick first takes every frame the reader thread of
+  ``drivers.bus.AsyncFrameSource`` has queued since the last one (``poll``: in arrival order,
+  each stamped with its arrival time, the bus timestamp where it is plausible) into
+  ``DaemonCore.on_frame`` (E2E check, decode), then reads the clock, so that every frame
+  received before the tick's time is decided on in that tick; ``DaemonCore.run_tick``
+  decides and the loop sends its ``WheelCommand`` (and the 10 Hz status frames) with
+  ``FrameSender``; nothing else ever sends wheel commands, and never through
+  ``send_periodic``, so a stalled loop falls silent and the chair brakes. Frames are taken
+  at the tick rather than handed to the loop one by one: a loop wake-up per frame cost more
+  CPU than the decisions on it, and the tick is the only consumer of the frames anyway;
+- bus supervision: bus errors come out of the same ``poll``; a closed bus or a stalled
+  reader is reopened with backoff by a task of its own (``_bus_supervisor``) while the
+  ticks go on commanding nothing;
 - supervision: systemd notify (``READY=1`` once the bus is open and the first valid frames are
   in, ``WATCHDOG=1`` from the tick only while no tick has been later than
   ``timing.watchdog_late_ms``, readable ``STATUS=`` lines), signals (SIGTERM/SIGINT: a
@@ -105,6 +113,10 @@ class Service:
         self._sender: FrameSender | None = None
         self._bus_fault = False
         self._frame_since_error = True
+        self._reopen_wanted = asyncio.Event()
+        self._reopen_attempt = 0
+        self._stamp_floor_us = 0
+        """No frame taken in is stamped earlier than this: the last tick (see ``_ingest``)."""
         self._shutdown = asyncio.Event()
         self._stopped = asyncio.Event()
         self._ready_sent = False
@@ -125,9 +137,10 @@ class Service:
         self._sender = FrameSender.from_config(self._bus, self.cfg.bus, clock_us=self.clock_us)
 
     async def _close_bus(self) -> None:
-        if self._source is not None:
-            await self._source.close()
-            self._source = None
+        # Detached first: a tick must not take in what a closing source still hands out.
+        source, self._source = self._source, None
+        if source is not None:
+            await source.close()
         if self._bus is not None and not self._bus_given:
             with contextlib.suppress(Exception):
                 self._bus.shutdown()
@@ -152,24 +165,33 @@ class Service:
         self._frame_since_error = False
         self._faultlog.log(logging.ERROR, f"bus:{err.kind}", f"bus error: {err.kind}: {err.detail}")
 
-    async def _reader(self) -> None:
-        attempt = 0
-        while not self._stopped.is_set():
-            src = self._source
-            if src is None:
-                await asyncio.sleep(0.05)
-                continue
-            item = await src.read(0.2)
-            if item is None:
-                continue
+    def _ingest(self) -> None:
+        """Everything the reader queued since the last tick, in arrival order (errors first).
+
+        A frame is stamped with its arrival time (``Frame.t_us``), but never earlier than the
+        previous tick (``_stamp_floor_us``): a frame that arrived just before that tick and
+        reached the loop only after it (a late reader) is news to the tick that takes it in,
+        and is judged as such (an implausible encoder step counts from the last tick on). It
+        also keeps the recording in time order, which BLF needs (python-can clamps an object
+        older than the file's first one to the file's start).
+        """
+        src = self._source
+        if src is None:
+            return
+        on_frame = self.core.on_frame
+        recording = self.recorder is not None
+        floor_us = self._stamp_floor_us
+        for item in src.poll():
             if isinstance(item, Frame):
-                attempt = 0
+                self._reopen_attempt = 0
                 self._frame_since_error = True
-                self._record(item.arbitration_id, item.data, item.t_us, rx=True)
-                self.core.on_frame(
+                t_us = item.t_us if item.t_us >= floor_us else floor_us
+                if recording:
+                    self._record(item.arbitration_id, item.data, t_us, rx=True)
+                on_frame(
                     item.arbitration_id,
                     item.data,
-                    item.t_us,
+                    t_us,
                     is_extended=item.is_extended,
                     is_remote=item.is_remote,
                     is_error=item.is_error,
@@ -179,8 +201,18 @@ class Service:
             if item.kind in (BusErrorKind.CLOSED, BusErrorKind.READER_STALLED) and not (
                 self._bus_given
             ):
-                await self._reopen(attempt)
-                attempt += 1
+                self._reopen_wanted.set()
+
+    async def _bus_supervisor(self) -> None:
+        """Reopen the bus when ``_ingest`` found it closed or its reader stalled, and again,
+        with the next backoff, for as long as reopening fails."""
+        while not self._stopped.is_set():
+            await self._reopen_wanted.wait()
+            self._reopen_wanted.clear()
+            await self._reopen(self._reopen_attempt)
+            self._reopen_attempt += 1
+            if self._source is None:
+                self._reopen_wanted.set()
 
     async def _reopen(self, attempt: int) -> None:
         delay = REOPEN_BACKOFF_S[min(attempt, len(REOPEN_BACKOFF_S) - 1)]
@@ -192,7 +224,8 @@ class Service:
             log.warning("bus reopened after %.1f s backoff", delay)
             # The chair's counters carried on while we were away; take fresh references.
             arb, data = self.core.peer_restarted()
-            self._record(arb, data, self.clock_us(), rx=False)
+            self._stamp_floor_us = max(self._stamp_floor_us, self.clock_us())
+            self._record(arb, data, self._stamp_floor_us, rx=False)
         except BusOpenError as exc:
             self._faultlog.log(logging.ERROR, "bus:reopen", f"bus reopen failed: {exc}")
 
@@ -204,6 +237,9 @@ class Service:
         late_limit_us = round(self.cfg.timing.watchdog_late_ms * 1000)
         while True:
             timing = await ticker.wait()
+            # The frames first, then the clock: every frame taken in is older than ``now``,
+            # and every frame the reader had queued by then is decided on in this tick.
+            self._ingest()
             now = self.clock_us()
             self.stats.max_late_us = max(self.stats.max_late_us, timing.late_us)
             if timing.late_us > late_limit_us:
@@ -214,6 +250,7 @@ class Service:
                 # BUS_LOSS latch still needs the stick seen neutral before any motion).
                 self._bus_fault = False
             tf = self.core.run_tick(now, bus_ok=not self._bus_fault, shutdown=shutting)
+            self._stamp_floor_us = now
             self.stats.ticks += 1
             for arb, data in tf.records:
                 self._record(arb, data, now, rx=False)
@@ -333,16 +370,17 @@ class Service:
                 loop.add_signal_handler(sig, handler)
                 installed.append(sig)
         arb, data = self.core.log_event(LogKind.DAEMON_START, START_FRESH, 0.0)
-        self._record(arb, data, self.clock_us(), rx=False)
+        self._stamp_floor_us = self.clock_us()
+        self._record(arb, data, self._stamp_floor_us, rx=False)
         self.notifier.status("starting: waiting for the chair's frames")
-        reader = asyncio.create_task(self._reader(), name="reader")
+        supervisor = asyncio.create_task(self._bus_supervisor(), name="bus-supervisor")
         try:
             await self._ticker()
         finally:
             self._stopped.set()
-            reader.cancel()
+            supervisor.cancel()
             with contextlib.suppress(asyncio.CancelledError):
-                await reader
+                await supervisor
             for sig in installed:
                 loop.remove_signal_handler(sig)
             await self._close_bus()

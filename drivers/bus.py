@@ -21,8 +21,22 @@ python-can's ``send_periodic``: a periodic broadcast task (SocketCAN's BCM runs 
 would keep repeating the last command if the daemon stalled or died, where silence makes the
 motor controller brake on its own.
 
-Timestamps are integer microseconds: ``Frame.t_us`` is taken from the source's clock (the
-monotonic clock by default) the moment ``bus.recv`` returns the frame.
+Timestamps are integer microseconds on the source's clock (the monotonic clock by default).
+``Frame.t_us`` is when the frame arrived: the interface's own receive timestamp
+(``Message.timestamp``: the kernel's on SocketCAN) mapped onto that clock when it is present
+and plausible, else the moment ``bus.recv`` returned it (``Frame.read_t_us``). A reader that
+is late under load (the GIL, a busy machine) would otherwise stamp a whole burst with its own
+lateness: two encoder frames 10 ms apart read 1 ms apart look like a wheel five times as fast
+(a false ENCODER_IMPLAUSIBLE). SocketCAN and python-can's virtual bus stamp with the wall
+clock (``time.time()``); the offset between the wall clock and the source's clock is measured
+at ``start`` and again if the wall clock is stepped. A stamp already on the source's clock
+(python-can's virtual bus with ``preserve_timestamps`` passing on a sender's monotonic
+stamps, as the simulated chair in one process sends them) is taken as it is. A stamp counts
+as plausible when it lies at most ``BUS_STAMP_MAX_AGE_US`` before the read and at most
+``BUS_STAMP_MAX_AHEAD_US`` after it (the clock offset's measurement error; such a stamp is
+taken as the read time); anything else (absent, zero, another clock) falls back to the read
+time. ``t_us`` never decreases from one frame to the next, so a mix of both never reorders
+the frames' time.
 """
 
 from __future__ import annotations
@@ -50,6 +64,19 @@ CAN_ERR_BUSOFF = 0x040
 """SocketCAN error class bit (linux/can/error.h) carried in an error frame's identifier."""
 _STANDARD_ID_MASK = 0x7FF
 _ERROR_QUEUE = 64
+BUS_STAMP_MAX_AGE_US = 500_000
+"""A bus timestamp further than this before the read is not trusted (another clock, most
+likely; a reader that late has reported READER_STALLED anyway)."""
+BUS_STAMP_MAX_AHEAD_US = 2_000
+"""A bus timestamp up to this far after the read is the clock offset's measurement error:
+the frame is stamped with the read time. Further ahead it is not trusted."""
+_OFFSET_REMEASURE_US = 1_000_000
+"""At most once a second: a wall-clock stamp that no longer maps plausibly re-measures the
+offset (the wall clock was stepped)."""
+
+
+def wall_us() -> int:
+    return time.time_ns() // 1000
 
 
 def monotonic_us() -> int:
@@ -132,7 +159,8 @@ class BusOpenError(Exception):
 
 
 class Frame(NamedTuple):
-    """A frame as read: ``t_us`` from the source's clock when ``bus.recv`` returned it."""
+    """A frame as read. ``t_us``: when it arrived, on the source's clock (the module
+    docstring: the bus timestamp mapped, else the read time)."""
 
     arbitration_id: int
     data: bytes
@@ -141,7 +169,10 @@ class Frame(NamedTuple):
     is_remote: bool = False
     is_error: bool = False
     bus_timestamp_us: int = 0
-    """The interface's own timestamp (epoch-based on SocketCAN; the sender's on virtual)."""
+    """The interface's own timestamp as it came (epoch-based on SocketCAN; the sender's on
+    virtual with preserve_timestamps); 0 when there was none."""
+    read_t_us: int = 0
+    """When ``bus.recv`` returned it, on the source's clock."""
 
 
 def receive_filters(ids: Iterable[int]) -> list[dict[str, Any]]:
@@ -279,17 +310,35 @@ class SourceStats:
     errors: dict[BusErrorKind, int] = field(default_factory=lambda: dict.fromkeys(BusErrorKind, 0))
     abandoned: bool = False
     """close() gave up waiting for a reader thread stuck in bus.recv()."""
+    bus_stamped: int = 0
+    """Frames whose ``t_us`` is their bus timestamp (mapped onto the source's clock)."""
+    stamps_refused: int = 0
+    """Frames that carried a bus timestamp found implausible: stamped with the read time."""
 
 
 class AsyncFrameSource:
     """Frames of a bus for asyncio, read by a dedicated thread; ``read`` never hangs.
 
-    ``read(timeout_s)`` returns the next ``Frame``, a ``BusError`` (errors are handed out
-    ahead of queued frames), or None when nothing arrived within ``timeout_s``. The reader
-    thread reports an error once per episode (again only after a frame got through or the
-    kind changed) and retries after ``error_backoff_s``; a closed bus ends it, after which
-    every ``read`` on an empty queue returns that CLOSED error at once. A ``bus.recv`` that
-    does not come back (a driver ignoring its timeout) is reported as READER_STALLED.
+    Two ways to take what the thread read, both in arrival order with errors handed out
+    ahead of queued frames:
+
+    - ``read(timeout_s)`` returns the next ``Frame``, a ``BusError``, or None when nothing
+      arrived within ``timeout_s``; the thread wakes the event loop for it (only while a
+      ``read`` is waiting).
+    - ``poll()`` returns everything queued at once, without waiting and without any loop
+      wake-up per frame: for a loop that takes its input at fixed points (the service, at
+      the start of each tick). Handing every frame over through the loop (a thread-safe call,
+      an event set, a ``read`` with its timer) cost more than deciding on it.
+
+    The reader thread reports an error once per episode (again only after a frame got
+    through or the kind changed) and retries after ``error_backoff_s``; a closed bus ends it,
+    after which every ``read`` on an empty queue returns that CLOSED error at once (``poll``
+    hands it out once). A ``bus.recv`` that does not come back (a driver ignoring its
+    timeout) is reported as READER_STALLED. The queue holds ``queue_frames`` frames; past it
+    the oldest are dropped and counted (``stats.dropped``).
+
+    ``use_bus_timestamps``: stamp frames with their bus timestamp where plausible (the module
+    docstring); False stamps every frame with its read time.
 
     The source does not own the bus: close the source, then shut the bus down.
     """
@@ -303,6 +352,8 @@ class AsyncFrameSource:
         error_backoff_s: float = 0.1,
         stall_timeout_s: float = 0.5,
         clock_us: Callable[[], int] = monotonic_us,
+        use_bus_timestamps: bool = True,
+        wall_clock_us: Callable[[], int] = wall_us,
     ) -> None:
         for name, value in (
             ("receive_timeout_s", receive_timeout_s),
@@ -334,6 +385,15 @@ class AsyncFrameSource:
         self._recv_since_ns: int | None = None
         """Set while the thread is inside bus.recv: when that call began (monotonic)."""
         self._stall_reported_ns: int | None = None
+        self._waiting = False
+        """A ``read`` is waiting: only then does a frame wake the loop."""
+        self._terminal_polled = False
+        self._use_bus_timestamps = use_bus_timestamps
+        self._wall_clock_us = wall_clock_us
+        self._wall_offset_us = 0
+        """Wall clock minus the source's clock (``_measure_offset``)."""
+        self._offset_measured_us: int | None = None
+        self._last_t_us: int | None = None
         self.stats = SourceStats()
 
     @classmethod
@@ -357,6 +417,7 @@ class AsyncFrameSource:
             raise RuntimeError("source already started")
         self._loop = asyncio.get_running_loop()
         self._ready = asyncio.Event()
+        self._measure_offset()
         self._thread = threading.Thread(
             target=self._run, name=f"can-reader {self._bus.channel_info}", daemon=True
         )
@@ -402,26 +463,66 @@ class AsyncFrameSource:
             raise RuntimeError("start() the source before reading")
         loop = asyncio.get_running_loop()
         deadline = loop.time() + (timeout_s if math.isfinite(timeout_s) else 0.0)
-        while True:
-            item = self._pop()
-            if item is not None:
-                return item
-            ready.clear()
-            # Looked at again after clear(): anything queued since the first look has its
-            # wake-up scheduled after this point, so it cannot be missed.
-            item = self._pop()
-            if item is not None:
-                return item
-            idle = self._idle()
-            remaining = deadline - loop.time()
-            if idle is not None or remaining <= 0.0:
-                return idle
+        # Set before the first look: the thread queues, then looks at this flag, so an item
+        # queued after that look always schedules a wake-up.
+        self._waiting = True
+        try:
+            while True:
+                item = self._pop()
+                if item is not None:
+                    return item
+                ready.clear()
+                # Looked at again after clear(): anything queued since the first look has its
+                # wake-up scheduled after this point, so it cannot be missed.
+                item = self._pop()
+                if item is not None:
+                    return item
+                idle = self._idle()
+                remaining = deadline - loop.time()
+                if idle is not None or remaining <= 0.0:
+                    return idle
+                try:
+                    await asyncio.wait_for(ready.wait(), remaining)
+                except TimeoutError:
+                    return self._idle()
+                # Woken: usually by a new item, but a wake-up scheduled for an item that was
+                # already taken can arrive late, so go round and wait out the rest.
+        finally:
+            self._waiting = False
+
+    def poll(self) -> list[Frame | BusError]:
+        """Everything queued now, without waiting: errors first, then frames in arrival order.
+
+        With nothing queued: the reader's final error (once), a stall, or an empty list.
+        Frames the thread queues while this runs are left for the next call.
+        """
+        if self._ready is None:
+            raise RuntimeError("start() the source before polling")
+        items: list[Frame | BusError] = []
+        errors = self._errors
+        while errors:
+            error = errors.popleft()
+            if error.kind is BusErrorKind.CLOSED:
+                # The thread's final error (it ends on CLOSED): not handed out again by idle.
+                self._terminal_polled = True
+            items.append(error)
+        frames = self._frames
+        popleft = frames.popleft
+        # As many as are queued now (never more: the thread may drop the oldest meanwhile).
+        for _ in range(len(frames)):
             try:
-                await asyncio.wait_for(ready.wait(), remaining)
-            except TimeoutError:
-                return self._idle()
-            # Woken: usually by a new item, but a wake-up scheduled for an item that was
-            # already taken can arrive late, so go round and wait out the rest.
+                items.append(popleft())
+            except IndexError:  # pragma: no cover - emptied by an overflow drop meanwhile
+                break
+        if not items:
+            idle = self._idle()
+            if idle is not None:
+                if idle is self._terminal:
+                    if self._terminal_polled:
+                        return items
+                    self._terminal_polled = True
+                items.append(idle)
+        return items
 
     def _pop(self) -> Frame | BusError | None:
         if self._errors:
@@ -487,10 +588,18 @@ class AsyncFrameSource:
                 self._post_frame(message, t_us)
         finally:
             self._recv_since_ns = None
-            self._wake()
+            self._wake(always=True)
 
-    def _post_frame(self, message: can.Message, t_us: int) -> None:
+    def _post_frame(self, message: can.Message, read_us: int) -> None:
         stamp = message.timestamp
+        bus_us = round(stamp * 1e6) if isinstance(stamp, float) and math.isfinite(stamp) else 0
+        t_us = read_us
+        if bus_us > 0 and self._use_bus_timestamps:
+            t_us = self._arrival_us(bus_us, read_us)
+        last = self._last_t_us
+        if last is not None and t_us < last:
+            t_us = last  # never back in time: frames stay in order on the clock too
+        self._last_t_us = t_us
         frame = Frame(
             message.arbitration_id,
             bytes(message.data),
@@ -498,7 +607,8 @@ class AsyncFrameSource:
             message.is_extended_id,
             message.is_remote_frame,
             message.is_error_frame,
-            round(stamp * 1e6) if isinstance(stamp, float) and math.isfinite(stamp) else 0,
+            bus_us,
+            read_us,
         )
         self.stats.frames += 1
         if len(self._frames) == self._frames.maxlen:
@@ -507,17 +617,51 @@ class AsyncFrameSource:
         if frame.is_error and frame.arbitration_id & CAN_ERR_BUSOFF:
             kind = BusErrorKind.BUS_OFF
             self.stats.errors[kind] += 1
-            self._errors.append(BusError(kind, "bus-off error frame", t_us))
-        self._wake()
+            self._errors.append(BusError(kind, "bus-off error frame", read_us))
+            self._wake(always=True)
+        elif self._waiting:
+            self._wake()
+
+    def _measure_offset(self) -> None:
+        """Wall clock minus the source's clock, read between two readings of the latter."""
+        before = self._clock_us()
+        wall = self._wall_clock_us()
+        after = self._clock_us()
+        self._wall_offset_us = wall - (before + after) // 2
+        self._offset_measured_us = after
+
+    def _arrival_us(self, bus_us: int, read_us: int) -> int:
+        """The bus timestamp on the source's clock, or ``read_us`` if it is not plausible."""
+        for offset in (self._wall_offset_us, 0):
+            age = read_us - (bus_us - offset)
+            if 0 <= age <= BUS_STAMP_MAX_AGE_US:
+                self.stats.bus_stamped += 1
+                return bus_us - offset
+            if -BUS_STAMP_MAX_AHEAD_US <= age < 0:
+                self.stats.bus_stamped += 1
+                return read_us
+        measured = self._offset_measured_us
+        if measured is None or abs(read_us - measured) >= _OFFSET_REMEASURE_US:
+            self._measure_offset()
+            age = read_us - (bus_us - self._wall_offset_us)
+            if -BUS_STAMP_MAX_AHEAD_US <= age <= BUS_STAMP_MAX_AGE_US:
+                self.stats.bus_stamped += 1
+                return min(bus_us - self._wall_offset_us, read_us)
+        self.stats.stamps_refused += 1
+        return read_us
 
     def _post_error(self, error: BusError) -> None:
         self._errors.append(error)
-        self._wake()
+        self._wake(always=True)
 
-    def _wake(self) -> None:
-        """Wake a waiting ``read``; at most one wake-up is in flight at a time."""
+    def _wake(self, *, always: bool = False) -> None:
+        """Wake a waiting ``read``; at most one wake-up is in flight at a time.
+
+        A frame wakes the loop only while a ``read`` waits (``poll`` needs none); errors and
+        the thread's end always do, so that a closed loop is noticed and the thread stops.
+        """
         loop = self._loop
-        if loop is None:
+        if loop is None or not (always or self._waiting):
             return
         with self._lock:
             if self._wake_pending:
@@ -537,6 +681,8 @@ class AsyncFrameSource:
 
 
 __all__ = [
+    "BUS_STAMP_MAX_AGE_US",
+    "BUS_STAMP_MAX_AHEAD_US",
     "CAN_ERR_BUSOFF",
     "AsyncFrameSource",
     "BusConfig",
@@ -551,4 +697,5 @@ __all__ = [
     "monotonic_us",
     "open_bus",
     "receive_filters",
+    "wall_us",
 ]

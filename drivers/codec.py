@@ -6,9 +6,13 @@ Two decode paths give the same values:
   start bit, length, signedness, scale and offset) into one ``struct.Struct`` plus a table of
   (field, shift, mask) extractions; byte-aligned 8/16/32/64-bit signals come straight out of
   ``struct.unpack``, sub-byte signals are masked out of their byte. No layout is written by
-  hand, so editing the DBC is all it takes to change a frame. Messages whose layout does not
-  fit that scheme (big-endian signals, sub-byte signals crossing a byte) fall back to cantools
-  for the unpacking and keep every other check.
+  hand, so editing the DBC is all it takes to change a frame. From that table each message
+  then gets a generated straight-line decoder and encoder (``_compile_decoder``,
+  ``_compile_encoder``: no loop over the signals, one-byte fields through 256-entry tables),
+  which compute exactly what the generic loops compute (``Codec.values_generic``,
+  ``Codec.encode_generic``; tested against them and against cantools). Messages whose layout
+  does not fit that scheme (big-endian signals, sub-byte signals crossing a byte) fall back to
+  cantools for the unpacking and keep every other check.
 - ``Codec.decode_cantools``: cantools' own generic decoder, the reference the tests compare
   the fast path against (and what ``benchmark`` measures it against).
 
@@ -21,7 +25,9 @@ one its sender sent, so it moves the reference even if its content is then rejec
 
 Sending (``Codec.encode``, ``Transmitter.next_frame``) refuses (ValueError) missing or unknown
 signals and non-finite or out-of-range values, with exactly cantools' range rule, so a sender
-can never put a frame on the bus that a receiver would reject for its content.
+can never put a frame on the bus that a receiver would reject for its content. The compiled
+encoder declines whatever it cannot check itself, and the generic path then raises.
+``Transmitter.set_counter`` lets a sender continue another's counter sequence (log replay).
 
 Timestamps are integer microseconds (``t_us``) taken when the frame was read; this module
 never reads a clock (except ``benchmark``, which is not used by the daemon).
@@ -34,7 +40,7 @@ import functools
 import math
 import struct
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -48,13 +54,13 @@ from cantools.database.conversion import (
 
 from drivers.dbc import DBC_PATH, load_database
 from drivers.e2e import (
+    COUNTER_MODULO,
     CRC8_J1850_TABLE,
     CRC8_J1850_XOR_OUT,
     DEFAULT_MAX_GAP,
     PAYLOAD_CRC_BYTES,
     CounterChecker,
     CounterStatus,
-    TxCounters,
     id_register,
     validate_max_gap,
 )
@@ -157,6 +163,11 @@ class SignalSpec:
 _Extract = tuple[str, int, int, int, int, int, int, Any, Any, bool]
 # One encode step: (name, struct field index, shift, mask).
 _Pack = tuple[str, int, int, int]
+# A compiled decode: the payload values of 8 bytes, or why one is out of range.
+_Decoder = Callable[[bytes | bytearray], dict[str, float] | str]
+# A compiled encode: the frame, or None for anything it does not take (the generic path then
+# raises the exact error).
+_Encoder = Callable[[Mapping[str, float], int], bytes | None]
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,6 +200,10 @@ class MessageLayout:
     pack_plan: tuple[_Pack, ...] = field(repr=False, compare=False)
     """Fast-path encode steps of every signal."""
     n_fields: int = field(repr=False, compare=False)
+    decoder: _Decoder | None = field(default=None, repr=False, compare=False)
+    """The compiled decode of ``extract`` (see ``_compile_decoder``); None off the fast path."""
+    encoder: _Encoder | None = field(default=None, repr=False, compare=False)
+    """The compiled encode of ``pack_plan`` (see ``_compile_encoder``); None off the fast path."""
 
     @property
     def fast(self) -> bool:
@@ -321,6 +336,220 @@ def _extraction(spec: SignalSpec, index: int, shift: int, mask: int) -> _Extract
     )
 
 
+# ---- compiled fast paths -------------------------------------------------------------------
+#
+# Each fast-path message gets one straight-line decode and one encode function, generated at
+# start-up from its layout (as ``dataclasses`` and ``collections.namedtuple`` generate theirs):
+# the generic loops below them cost a tuple unpacking and a test per signal per frame, which
+# was most of a decode. They compute exactly what the generic code computes, with the same
+# expressions (tests/test_codec.py compares both with cantools and with each other), and the
+# encoder takes only what it can check on its own: anything else (a missing or unexpected
+# signal, a non-number, NaN, a value out of range, a counter that is not an int in 0..15)
+# makes it return None, and ``Codec.encode`` then raises the generic path's error.
+
+
+def _literal(value: object) -> str:
+    """A constant as source text, exactly (repr of an int or float reads back bit-identical)."""
+    if type(value) is int or type(value) is float:
+        text = repr(value)
+        if math.isfinite(float(value)):
+            return text
+    raise DbcError(f"not a finite int or float constant: {value!r}")
+
+
+def _compile(source: str, namespace: dict[str, Any], name: str) -> Any:
+    code = compile(source, f"<drivers.codec {name}>", "exec")
+    exec(code, namespace)  # the source is generated here, from the validated layout
+    return namespace[name]
+
+
+def _compile_decoder(
+    message: str, unpacker: struct.Struct, extract: Iterable[_Extract], n_fields: int
+) -> _Decoder:
+    """``_generic_values`` for one layout, as straight-line code.
+
+    A signal within a one-byte field is looked up in a 256-entry table indexed by that byte
+    (its physical value, None where the raw value is out of range), built here by the generic
+    steps themselves; a wider field is range-tested (only at the ends the field can pass) and
+    scaled with the generic expression. One test for the whole frame decides; which signal
+    failed, and the message, come from the generic loop.
+    """
+    steps = tuple(extract)
+    codes = unpacker.format.lstrip("<").replace("x", "")
+    # One-byte fields unpacked unsigned, as table indices.
+    unsigned = struct.Struct(
+        "<" + "".join("B" if c in "bB" else c for c in unpacker.format.lstrip("<"))
+    )
+    fields = ", ".join(f"f{i}" for i in range(n_fields))
+    lines = ["def decode(data):", f"    ({fields},) = unpack(data)"]
+    namespace: dict[str, Any] = {"unpack": unsigned.unpack}
+    entries = []
+    checks = []
+    for k, step in enumerate(steps):
+        name, index, _, mask, _, lo, hi, scale, offset, identity = step
+        if codes[index] in "bB":
+            table = []
+            for byte in range(256):
+                field_value = byte - 256 if codes[index] == "b" and byte > 127 else byte
+                table.append(_step_value(step, field_value))
+            namespace[f"T{k}"] = tuple(table)
+            lines.append(f"    v{k} = T{k}[f{index}]")
+            checks.append(f"v{k} is not None")
+            entries.append(f"{name!r}: v{k}")
+            continue
+        if mask:  # pragma: no cover - _compile_struct puts sub-byte signals in byte fields
+            raise DbcError(f"{message}.{name}: a masked signal outside a byte field")
+        raw = f"f{index}"
+        bits = 8 * struct.calcsize("<" + codes[index])
+        signed = codes[index].islower()
+        span = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if signed else (0, (1 << bits) - 1)
+        if lo > span[0] and hi < span[1]:
+            checks.append(f"{lo} <= {raw} <= {hi}")
+        elif lo > span[0]:
+            checks.append(f"{raw} >= {lo}")
+        elif hi < span[1]:
+            checks.append(f"{raw} <= {hi}")
+        if identity:
+            value = raw
+        elif offset == 0:
+            # r * scale + 0 is r * scale exactly: with scale > 0 the product is never -0.0.
+            value = f"{raw} * {_literal(scale)}"
+        else:
+            value = f"{raw} * {_literal(scale)} + {_literal(offset)}"
+        entries.append(f"{name!r}: {value}")
+    if checks:
+        lines.append("    if not (" + " and ".join(checks) + "):")
+        lines.append("        return outside(data)")
+    lines.append("    return {" + ", ".join(entries) + "}")
+
+    def outside(data: bytes | bytearray) -> str:
+        found = _generic_values(unpacker, steps, data)
+        if type(found) is not str:  # pragma: no cover - the two tests are the same ranges
+            raise AssertionError(f"{message}: compiled and generic range tests disagree")
+        return found
+
+    namespace["outside"] = outside
+    decoder: _Decoder = _compile("\n".join(lines) + "\n", namespace, "decode")
+    decoder.__qualname__ = decoder.__name__ = f"decode_{message}"
+    return decoder
+
+
+def _step_value(step: _Extract, field_value: int) -> float | None:
+    """One generic decode step on one struct field value: the physical value, None if the
+    raw value is out of range."""
+    _, _, shift, mask, sign_bit, lo, hi, scale, offset, identity = step
+    r = field_value
+    if mask:
+        r = (r >> shift) & mask
+        if r & sign_bit:
+            r -= sign_bit << 1
+    if r < lo or r > hi:
+        return None
+    return r if identity else r * scale + offset
+
+
+def _compile_encoder(
+    message: str,
+    specs: tuple[SignalSpec, ...],
+    unpacker: struct.Struct,
+    pack_plan: Iterable[_Pack],
+    n_fields: int,
+    crc_register: int,
+) -> _Encoder:
+    """``Codec.encode``'s fast path for one layout, as straight-line code.
+
+    Range and finiteness in one test: ``lo <= v <= hi`` is False for NaN and both infinities,
+    with lo and hi the generic path's bounds (minimum - slack, maximum + slack) to the bit.
+    """
+    by_name = {spec.name: spec for spec in specs}
+    payload = [s for s in specs if s.name not in (COUNTER_SIGNAL, CRC_SIGNAL)]
+    lines = [
+        "def encode(values, counter):",
+        f"    if len(values) != {len(payload)} or type(counter) is not int:",
+        "        return None",
+        "    if counter < 0 or counter > 15:",
+        "        return None",
+        "    try:",
+    ]
+    namespace: dict[str, Any] = {"pack": unpacker.pack, "T": CRC8_J1850_TABLE}
+    raws: dict[str, str] = {COUNTER_SIGNAL: "counter"}
+    checks = []
+    for k, spec in enumerate(payload):
+        lines.append(f"        v{k} = values[{spec.name!r}]")
+        slack = abs(spec.scale) * _RANGE_TOLERANCE
+        lo, hi = _literal(spec.minimum - slack), _literal(spec.maximum + slack)
+        checks.append(f"{lo} <= v{k} <= {hi}")
+    if checks:
+        lines.append("        if not (" + " and ".join(checks) + "):")
+        lines.append("            return None")
+    for k, spec in enumerate(payload):
+        if spec.identity:
+            expr = f"round(v{k})"
+        elif spec.integer_conversion:
+            namespace[f"to_raw{k}"] = spec.to_raw
+            expr = f"to_raw{k}(v{k})"
+        else:
+            expr = f"round((v{k} - {_literal(spec.offset)}) / {_literal(spec.scale)})"
+        # int(): round() of a NumPy scalar stays a NumPy scalar, which struct refuses.
+        lines.append(f"        w{k} = int({expr})")
+        lines.append(f"        if w{k} < {spec.raw_min} or w{k} > {spec.raw_max}:")
+        lines.append("            return None")
+        raws[spec.name] = f"w{k}"
+    # Whatever a value cannot take part in (a string compared, an object without round) is
+    # the generic path's to refuse, with its message.
+    lines.append("    except (KeyError, TypeError, ValueError, ArithmeticError):")
+    lines.append("        return None")
+    parts: list[list[str]] = [[] for _ in range(n_fields)]
+    crc_index = -1
+    for name, index, shift, mask in pack_plan:
+        if name == CRC_SIGNAL:
+            crc_index = index
+            continue
+        if mask:
+            parts[index].append(f"(({raws[name]} & {mask}) << {shift})")
+        else:
+            parts[index].append(raws[name])
+    if crc_index < 0 or parts[crc_index] or by_name[CRC_SIGNAL].start != 56:
+        raise DbcError(f"{message}: the Crc must be a byte field of its own")
+    body = ["crc" if i == crc_index else " | ".join(p) if p else "0" for i, p in enumerate(parts)]
+    zero = ["0" if i == crc_index else b for i, b in enumerate(body)]
+    lines.append(f"    data = pack({', '.join(zero)})")
+    lines.append(f"    crc = {crc_register}")
+    for i in range(PAYLOAD_CRC_BYTES):
+        lines.append(f"    crc = T[crc ^ data[{i}]]")
+    lines.append(f"    crc ^= {CRC8_J1850_XOR_OUT}")
+    lines.append(f"    return pack({', '.join(body)})")
+    encoder: _Encoder = _compile("\n".join(lines) + "\n", namespace, "encode")
+    encoder.__qualname__ = encoder.__name__ = f"encode_{message}"
+    return encoder
+
+
+# Generated functions by everything they are generated from (its repr, which tells 2 from
+# 2.0): compiling them took 9 ms per Codec, and tests and tools build many codecs of one DBC.
+# The functions are pure and share nothing mutable, so one copy serves every codec.
+_COMPILED: dict[str, tuple[_Decoder, _Encoder]] = {}
+
+
+def _compiled_paths(
+    message: str,
+    specs: tuple[SignalSpec, ...],
+    unpacker: struct.Struct,
+    extract: tuple[_Extract, ...],
+    pack_plan: tuple[_Pack, ...],
+    n_fields: int,
+    crc_register: int,
+) -> tuple[_Decoder, _Encoder]:
+    key = repr((message, specs, unpacker.format, extract, pack_plan, n_fields, crc_register))
+    found = _COMPILED.get(key)
+    if found is None:
+        found = (
+            _compile_decoder(message, unpacker, extract, n_fields),
+            _compile_encoder(message, specs, unpacker, pack_plan, n_fields, crc_register),
+        )
+        _COMPILED[key] = found
+    return found
+
+
 def _layout_from_message(message: Message) -> MessageLayout:
     name = message.name
     if message.is_extended_frame or not 0 <= message.frame_id <= 0x7FF:
@@ -365,6 +594,19 @@ def _layout_from_message(message: Message) -> MessageLayout:
     if message.dbc is not None:
         attr = message.dbc.attributes.get(RECORDING_ONLY_ATTRIBUTE)
         recording_only = attr is not None and bool(attr.value)
+    extract = (
+        ()
+        if compiled is None
+        else tuple(e for e in compiled[1] if e[0] not in (COUNTER_SIGNAL, CRC_SIGNAL))
+    )
+    pack_plan = () if compiled is None else tuple(compiled[2])
+    n_fields = 0 if unpacker is None else len(unpacker.unpack(bytes(message.length)))
+    crc_register = id_register(message.frame_id)
+    compiled_paths = (
+        (None, None)
+        if unpacker is None
+        else _compiled_paths(name, specs, unpacker, extract, pack_plan, n_fields, crc_register)
+    )
     return MessageLayout(
         name=name,
         arbitration_id=message.frame_id,
@@ -381,16 +623,16 @@ def _layout_from_message(message: Message) -> MessageLayout:
             (p.name, q.name, 2 * p.offset, (INVERTED_TOLERANCE_RAW + 0.5) * p.scale)
             for p, q in pairs
         ),
-        crc_register=id_register(message.frame_id),
+        crc_register=crc_register,
         counter_byte=counter.start // 8,
         counter_shift=counter.start % 8,
         struct_format=None if compiled is None else compiled[0],
         unpacker=unpacker,
-        extract=()
-        if compiled is None
-        else tuple(e for e in compiled[1] if e[0] not in (COUNTER_SIGNAL, CRC_SIGNAL)),
-        pack_plan=() if compiled is None else tuple(compiled[2]),
-        n_fields=0 if unpacker is None else len(unpacker.unpack(bytes(message.length))),
+        extract=extract,
+        pack_plan=pack_plan,
+        n_fields=n_fields,
+        decoder=None if unpacker is None else compiled_paths[0],
+        encoder=None if unpacker is None else compiled_paths[1],
     )
 
 
@@ -430,6 +672,11 @@ class Codec:
             self.layouts[layout.name] = layout
             self.by_id[layout.arbitration_id] = layout
         self._messages: dict[str, Message] = {m.name: m for m in database.messages}
+        # decode_values by name in one lookup: the compiled decoder, else the cantools path.
+        self._decoders: dict[str, _Decoder] = {
+            name: layout.decoder or functools.partial(self._values_cantools, layout)
+            for name, layout in self.layouts.items()
+        }
 
     @classmethod
     def from_dbc(cls, path: Path | str = DBC_PATH) -> Codec:
@@ -464,6 +711,19 @@ class Codec:
         non-finite value or one outside its signal's [min|max] (cantools' rule: a slack of
         scale * 1e-6, then rounded to the nearest step).
         """
+        layout = self.layouts.get(name)
+        if layout is None:
+            raise ValueError(f"unknown message {name!r}")
+        encoder = layout.encoder
+        if encoder is not None:
+            data = encoder(values, counter)
+            if data is not None:
+                return data
+        return self.encode_generic(name, values, counter)
+
+    def encode_generic(self, name: str, values: Mapping[str, float], counter: int) -> bytes:
+        """``encode`` without the compiled fast path: the reference it is tested against, and
+        what raises every refusal."""
         layout = self.layouts.get(name)
         if layout is None:
             raise ValueError(f"unknown message {name!r}")
@@ -535,35 +795,22 @@ class Codec:
 
         No CRC or counter check. Integer signals (scale 1, offset 0) come back as int.
         """
-        return self._values(self.layouts[name], data)
+        return self._decoders[name](data)
 
     def _values(self, layout: MessageLayout, data: bytes | bytearray) -> dict[str, float] | str:
+        decoder = layout.decoder
+        if decoder is not None:
+            return decoder(data)
+        return self._values_cantools(layout, data)
+
+    def values_generic(self, name: str, data: bytes | bytearray) -> dict[str, float] | str:
+        """``decode_values`` by the generic loop over the layout (the reference the compiled
+        decoder is tested against); cantools for a layout off the fast path."""
+        layout = self.layouts[name]
         unpacker = layout.unpacker
         if unpacker is None:
             return self._values_cantools(layout, data)
-        raw = unpacker.unpack(data)
-        values: dict[str, float] = {}
-        for (
-            signal_name,
-            index,
-            shift,
-            mask,
-            sign_bit,
-            lo,
-            hi,
-            scale,
-            offset,
-            identity,
-        ) in layout.extract:
-            r = raw[index]
-            if mask:
-                r = (r >> shift) & mask
-                if r & sign_bit:
-                    r -= sign_bit << 1
-            if r < lo or r > hi:
-                return f"{signal_name} raw {r} outside [{lo}, {hi}]"
-            values[signal_name] = r if identity else r * scale + offset
-        return values
+        return _generic_values(unpacker, layout.extract, data)
 
     # ---- shared pieces --------------------------------------------------------------------
 
@@ -594,7 +841,8 @@ class Codec:
         self, layout: MessageLayout, data: bytes | bytearray, t_us: int, lost: int
     ) -> Decoded | Rejected:
         """Ranges, redundant channels and the ``Decoded`` of a frame whose E2E checks passed."""
-        values = self._values(layout, data)
+        decoder = layout.decoder
+        values = decoder(data) if decoder is not None else self._values_cantools(layout, data)
         if isinstance(values, str):
             return Rejected(
                 RejectReason.OUT_OF_RANGE, layout.arbitration_id, t_us, values, layout.name
@@ -626,6 +874,24 @@ class Codec:
         return values
 
 
+def _generic_values(
+    unpacker: struct.Struct, extract: Iterable[_Extract], data: bytes | bytearray
+) -> dict[str, float] | str:
+    """The fast path's decode as a loop over its steps (the compiled decoder's reference)."""
+    raw = unpacker.unpack(data)
+    values: dict[str, float] = {}
+    for signal_name, index, shift, mask, sign_bit, lo, hi, scale, offset, identity in extract:
+        r = raw[index]
+        if mask:
+            r = (r >> shift) & mask
+            if r & sign_bit:
+                r -= sign_bit << 1
+        if r < lo or r > hi:
+            return f"{signal_name} raw {r} outside [{lo}, {hi}]"
+        values[signal_name] = r if identity else r * scale + offset
+    return values
+
+
 _TABLE = CRC8_J1850_TABLE
 
 
@@ -640,23 +906,44 @@ def _crc_ok(layout: MessageLayout, data: bytes | bytearray) -> bool:
 class Transmitter:
     """Builds frames to send, one alive counter per message (+1 modulo 16 per frame)."""
 
-    __slots__ = ("_codec", "_counters")
+    __slots__ = ("_codec", "_next")
 
     def __init__(self, codec: Codec) -> None:
         self._codec = codec
-        self._counters = TxCounters()
+        self._next: dict[str, int] = {}
+        """The Counter of each message's next frame (0 until its first)."""
 
     def next_frame(self, name: str, values: Mapping[str, float]) -> tuple[int, bytes]:
         """(arbitration_id, data) of the next ``name`` frame; ValueError as ``Codec.encode``.
 
         The counter advances only when a frame was built, so a refused value leaves no gap.
         """
-        data = self._codec.encode(name, values, self._counters.peek(name))
-        self._counters.next(name)
+        counter = self._next.get(name, 0)
+        data = self._codec.encode(name, values, counter)
+        self._next[name] = (counter + 1) % COUNTER_MODULO
         return self._codec.layouts[name].arbitration_id, data
 
+    def counter(self, name: str) -> int:
+        """The Counter the next ``name`` frame will carry."""
+        return self._next.get(name, 0)
+
+    def set_counter(self, name: str, counter: int) -> None:
+        """Make the next ``name`` frame carry ``counter`` (e.g. to continue a log's sequence).
+
+        ValueError for an unknown message or a counter that is not an int in 0..15.
+        """
+        if name not in self._codec.layouts:
+            raise ValueError(f"unknown message {name!r}")
+        if isinstance(counter, bool) or not isinstance(counter, int) or not 0 <= counter <= 15:
+            raise ValueError(f"{name}: counter must be an int in 0..15, got {counter!r}")
+        self._next[name] = counter
+
     def reset(self, name: str | None = None) -> None:
-        self._counters.reset(name)
+        """Start the counter of one message, or of all, at 0 again."""
+        if name is None:
+            self._next.clear()
+        else:
+            self._next.pop(name, None)
 
 
 @dataclass(slots=True)

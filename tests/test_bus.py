@@ -22,6 +22,7 @@ import pytest
 from daemon.config import build
 from daemon.params import spec_of
 from drivers.bus import (
+    BUS_STAMP_MAX_AGE_US,
     CAN_ERR_BUSOFF,
     AsyncFrameSource,
     BusConfig,
@@ -205,7 +206,11 @@ def test_virtual_round_trip_through_the_source() -> None:
                 assert len(items) == 20 and all(isinstance(f, Frame) for f in items)
                 frames = [f for f in items if isinstance(f, Frame)]
                 assert [f.bus_timestamp_us for f in frames] == [i * 10_000 for i in range(20)]
-                assert all(f.t_us >= 1_000_000 for f in frames)
+                # Stamps 0.8 s and more before the (fake) clock and nowhere near the wall
+                # clock are not plausible (the first, 0, is no stamp): every frame keeps its
+                # read time.
+                assert all(f.t_us == f.read_t_us >= 1_000_000 for f in frames)
+                assert source.stats.stamps_refused == 19 and source.stats.bus_stamped == 0
                 assert [f.t_us for f in frames] == sorted(f.t_us for f in frames)
                 for frame in frames:
                     result = receiver.receive(frame.arbitration_id, frame.data, frame.t_us)
@@ -351,6 +356,268 @@ def test_read_before_start_is_a_programming_error() -> None:
             await AsyncFrameSource(FakeBus()).read(0.01)
 
     run(scenario())
+
+
+# ---- poll: everything queued, without a loop wake-up per frame --------------------------------
+
+
+class WakeCounter:
+    """Counts the reader thread's wake-ups of the event loop (call_soon_threadsafe)."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.calls = 0
+        original = loop.call_soon_threadsafe
+
+        def counting(*args: Any, **kwargs: Any) -> Any:
+            self.calls += 1
+            return original(*args, **kwargs)
+
+        monkeypatch.setattr(loop, "call_soon_threadsafe", counting)
+
+
+async def _until(predicate: Any, limit_s: float = 5.0) -> None:
+    for _ in range(round(limit_s / 0.005)):
+        if predicate():
+            return
+        await asyncio.sleep(0.005)
+    raise AssertionError("condition not reached")
+
+
+def test_poll_hands_out_everything_queued_in_order_without_waking_the_loop(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    bus = FakeBus([message(0x100, bytes([i]) + bytes(7)) for i in range(12)])
+
+    async def scenario() -> None:
+        wakes = WakeCounter(asyncio.get_running_loop(), monkeypatch)
+        async with AsyncFrameSource(bus, receive_timeout_s=0.01) as source:
+            await _until(lambda: source.stats.frames == 12)
+            assert wakes.calls == 0  # nobody waited in read(): no wake-up per frame
+            items = source.poll()
+            assert [f.data[0] for f in items if isinstance(f, Frame)] == list(range(12))
+            assert all(isinstance(f, Frame) for f in items)
+            assert source.poll() == []  # nothing new, no error
+            assert [f.t_us for f in items] == sorted(f.t_us for f in items)
+
+    run(scenario())
+
+
+def test_poll_puts_errors_first_and_the_final_error_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    closed = can.CanOperationError("Cannot operate on a closed bus")
+    bus = FakeBus([message(0x100), message(0x101), closed])
+
+    async def scenario() -> None:
+        wakes = WakeCounter(asyncio.get_running_loop(), monkeypatch)
+        async with AsyncFrameSource(bus, receive_timeout_s=0.01) as source:
+            await _until(lambda: not source.running)
+            items = source.poll()
+            kinds = [i.kind if isinstance(i, BusError) else i.arbitration_id for i in items]
+            assert kinds == [BusErrorKind.CLOSED, 0x100, 0x101]
+            assert wakes.calls >= 1  # errors do wake the loop
+            for _ in range(3):
+                assert source.poll() == []  # the final error is handed out once
+            again = await source.read(1.0)  # read() keeps saying so
+            assert isinstance(again, BusError) and again.kind is BusErrorKind.CLOSED
+
+    run(scenario())
+
+
+def test_poll_reports_a_stalled_reader_once() -> None:
+    bus = FakeBus(["block"])
+
+    async def scenario() -> None:
+        source = AsyncFrameSource(bus, receive_timeout_s=0.01, stall_timeout_s=0.05)
+        source.start()
+        try:
+            seen: list[Frame | BusError] = []
+            for _ in range(30):
+                seen += source.poll()
+                await asyncio.sleep(0.01)
+            assert [e.kind for e in seen if isinstance(e, BusError)] == [
+                BusErrorKind.READER_STALLED
+            ]
+            await source.close(join_timeout_s=0.1)
+        finally:
+            bus.release.set()
+
+    run(scenario())
+
+
+def test_poll_after_an_overflow_has_the_newest_frames_and_counts_the_rest() -> None:
+    bus = FakeBus([message(0x100, bytes([i]) + bytes(7)) for i in range(10)])
+
+    async def scenario() -> None:
+        async with AsyncFrameSource(bus, receive_timeout_s=0.01, queue_frames=4) as source:
+            await _until(lambda: source.stats.frames == 10)
+            assert [f.data[0] for f in source.poll() if isinstance(f, Frame)] == [6, 7, 8, 9]
+            assert source.stats.dropped == 6
+
+    run(scenario())
+
+
+def test_poll_before_start_is_a_programming_error() -> None:
+    with pytest.raises(RuntimeError):
+        AsyncFrameSource(FakeBus()).poll()
+
+
+# ---- bus timestamps: the arrival time, not the (late) read time --------------------------------
+
+WALL_US = 1_765_000_000_000_000  # a wall-clock instant (Dec 2025), as SocketCAN stamps
+NOW_US = 50_000_000  # the source's clock (monotonic) when the reader reads
+
+
+def stamped(t_s: float, arbitration_id: int = 0x110, i: int = 0) -> can.Message:
+    return can.Message(
+        timestamp=t_s, arbitration_id=arbitration_id, data=bytes([i]) + bytes(7), check=True
+    )
+
+
+async def _frames_of(source: AsyncFrameSource, n: int) -> list[Frame]:
+    await _until(lambda: source.stats.frames == n)
+    items = source.poll()
+    assert all(isinstance(i, Frame) for i in items)
+    return [i for i in items if isinstance(i, Frame)]
+
+
+def _source(bus: can.BusABC, clock: list[int], wall: list[int], **kw: Any) -> AsyncFrameSource:
+    return AsyncFrameSource(
+        bus,
+        receive_timeout_s=0.01,
+        clock_us=lambda: clock[0],
+        wall_clock_us=lambda: wall[0],
+        **kw,
+    )
+
+
+@pytest.mark.parametrize(
+    ("stamp_s", "expected_us", "counted"),
+    [
+        # SocketCAN / virtual: wall-clock stamps, mapped by the offset measured at start.
+        ((WALL_US - 3_000) / 1e6, NOW_US - 3_000, "bus"),
+        ((WALL_US - 400_000) / 1e6, NOW_US - 400_000, "bus"),
+        # Already on the source's clock (virtual bus passing on a monotonic sender stamp).
+        ((NOW_US - 2_500) / 1e6, NOW_US - 2_500, "bus"),
+        # A hair after the read (the offset's measurement error): the read time.
+        ((WALL_US + 500) / 1e6, NOW_US, "bus"),
+        # Implausible: far in the past, in the future, another clock: the read time.
+        ((WALL_US - 900_000) / 1e6, NOW_US, "refused"),
+        ((WALL_US + 50_000) / 1e6, NOW_US, "refused"),
+        (12.5, NOW_US, "refused"),
+        # No stamp at all.
+        (0.0, NOW_US, None),
+    ],
+)
+def test_frames_are_stamped_with_a_plausible_bus_timestamp(
+    stamp_s: float, expected_us: int, counted: str | None
+) -> None:
+    bus = FakeBus([stamped(stamp_s)])
+    clock, wall = [NOW_US], [WALL_US]
+
+    async def scenario() -> None:
+        async with _source(bus, clock, wall) as source:
+            (frame,) = await _frames_of(source, 1)
+            assert frame.read_t_us == NOW_US
+            assert abs(frame.t_us - expected_us) <= 1  # float seconds carry the stamp to ~0.2 us
+            assert frame.t_us <= frame.read_t_us
+            assert (source.stats.bus_stamped, source.stats.stamps_refused) == (
+                int(counted == "bus"),
+                int(counted == "refused"),
+            )
+
+    run(scenario())
+
+
+def test_a_late_reader_keeps_the_spacing_of_the_bus() -> None:
+    """Encoder frames 10 ms apart on the bus, read in a burst: their t_us stay 10 ms apart
+    (read times would make the second step look five times as fast as it was)."""
+    sent = [NOW_US - 30_000, NOW_US - 20_000, NOW_US - 10_000]
+    bus = FakeBus([stamped((WALL_US - NOW_US + t) / 1e6, i=i) for i, t in enumerate(sent)])
+    clock, wall = [NOW_US], [WALL_US]
+
+    async def scenario() -> None:
+        async with _source(bus, clock, wall) as source:
+            frames = await _frames_of(source, 3)
+            assert {f.read_t_us for f in frames} == {NOW_US}
+            steps = [b.t_us - a.t_us for a, b in itertools.pairwise(frames)]
+            assert all(abs(step - 10_000) <= 1 for step in steps)
+
+    run(scenario())
+
+
+def test_frame_times_never_go_back() -> None:
+    """A frame whose stamp is older than the previous frame's time (a mix of stamped and
+    read-time frames) is given that time: frames stay in order on the clock."""
+    bus = FakeBus(
+        [
+            stamped(0.0, i=0),  # no stamp: the read time, NOW_US
+            stamped((WALL_US - 5_000) / 1e6, i=1),  # 5 ms before it
+            stamped((WALL_US - 1_000) / 1e6, i=2),
+        ]
+    )
+    clock, wall = [NOW_US], [WALL_US]
+
+    async def scenario() -> None:
+        async with _source(bus, clock, wall) as source:
+            frames = await _frames_of(source, 3)
+            assert [f.t_us for f in frames] == [NOW_US, NOW_US, NOW_US]
+
+    run(scenario())
+
+
+def test_bus_timestamps_can_be_turned_off() -> None:
+    bus = FakeBus([stamped((WALL_US - 3_000) / 1e6)])
+    clock, wall = [NOW_US], [WALL_US]
+
+    async def scenario() -> None:
+        async with _source(bus, clock, wall, use_bus_timestamps=False) as source:
+            (frame,) = await _frames_of(source, 1)
+            assert frame.t_us == frame.read_t_us == NOW_US
+            assert frame.bus_timestamp_us == WALL_US - 3_000
+
+    run(scenario())
+
+
+def test_a_stepped_wall_clock_is_measured_again() -> None:
+    """The wall clock jumps an hour ahead (NTP step) after start: the first stamp that no
+    longer maps re-measures the offset and is taken; without the step it would be refused."""
+    step_us = 3_600_000_000
+    clock, wall = [NOW_US], [WALL_US]
+    bus = FakeBus(["block", stamped((WALL_US + step_us + 2_000_000 - 1_000) / 1e6)])
+
+    async def scenario() -> None:
+        async with _source(bus, clock, wall) as source:
+            await asyncio.sleep(0.02)  # the reader is blocked in its first recv
+            clock[0] = NOW_US + 2_000_000  # two seconds later on the source's clock...
+            wall[0] = WALL_US + step_us + 2_000_000  # ...and the wall clock stepped
+            bus.release.set()
+            (frame,) = await _frames_of(source, 1)
+            assert abs(frame.t_us - (NOW_US + 2_000_000 - 1_000)) <= 1
+            assert source.stats.bus_stamped == 1 and source.stats.stamps_refused == 0
+
+    run(scenario())
+
+
+def test_virtual_bus_wall_clock_stamps_are_mapped() -> None:
+    """python-can's virtual bus without preserve_timestamps stamps time.time() at send, as
+    SocketCAN's kernel does at receive: those are mapped onto the monotonic clock."""
+    channel = f"test-wall-{next(_channels)}"
+    rx = can.Bus(interface="virtual", channel=channel)
+    tx = can.Bus(interface="virtual", channel=channel)
+
+    async def scenario() -> None:
+        async with AsyncFrameSource(rx, receive_timeout_s=0.01) as source:
+            for i in range(5):
+                tx.send(stamped(0.0, i=i))
+            frames = await _frames_of(source, 5)
+            assert source.stats.bus_stamped == 5
+            assert all(f.bus_timestamp_us > 10**15 for f in frames)  # epoch microseconds
+            assert all(0 <= f.read_t_us - f.t_us <= BUS_STAMP_MAX_AGE_US for f in frames)
+
+    try:
+        run(scenario())
+    finally:
+        rx.shutdown()
+        tx.shutdown()
 
 
 # ---- send ------------------------------------------------------------------------------------

@@ -466,6 +466,128 @@ def test_dbc_assumptions_are_checked_at_start(tmp_path: Path, body: str, complai
         Codec.from_dbc(path)
 
 
+# ---- the compiled fast paths against the generic ones ----------------------------------------
+
+
+@pytest.mark.parametrize("name", MESSAGE_NAMES)
+@given(payload=st.binary(min_size=8, max_size=8))
+@settings(max_examples=200, deadline=None)
+def test_compiled_decoder_matches_the_generic_loop(name: str, payload: bytes) -> None:
+    """Every 8 bytes: the same values (same types) or the same out-of-range message."""
+    compiled = CODEC.decode_values(name, payload)
+    generic = CODEC.values_generic(name, payload)
+    assert compiled == generic
+    if isinstance(compiled, dict):
+        assert isinstance(generic, dict)
+        assert {k: type(v) for k, v in compiled.items()} == {k: type(v) for k, v in generic.items()}
+
+
+@pytest.mark.parametrize("name", MESSAGE_NAMES)
+@given(data=st.data())
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_compiled_encoder_matches_the_generic_path(name: str, data: st.DataObject) -> None:
+    values = data.draw(any_values(DB, name))
+    counter = data.draw(st.integers(0, 15))
+    encoder = CODEC.layouts[name].encoder
+    assert encoder is not None
+    frame = encoder(values, counter)
+    assert frame is not None
+    assert (
+        frame == CODEC.encode_generic(name, values, counter) == CODEC.encode(name, values, counter)
+    )
+    assert frame == cantools_encode(DB, name, values, counter)
+
+
+@pytest.mark.parametrize("name", ["Odd", "Packed"])
+@given(data=st.data())
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_compiled_paths_of_odd_layouts(
+    odd: tuple[Database, Codec], name: str, data: st.DataObject
+) -> None:
+    db, codec = odd
+    layout = codec.layouts[name]
+    if not layout.fast:
+        assert layout.encoder is None and layout.decoder is None
+        return
+    values = data.draw(any_values(db, name))
+    counter = data.draw(st.integers(0, 15))
+    assert layout.encoder is not None
+    assert layout.encoder(values, counter) == codec.encode_generic(name, values, counter)
+    payload = data.draw(st.binary(min_size=8, max_size=8))
+    assert codec.decode_values(name, payload) == codec.values_generic(name, payload)
+
+
+def _refusal(call: Any) -> str:
+    with pytest.raises(ValueError) as info:
+        call()
+    return str(info.value)
+
+
+def _bad_wheel_commands() -> list[tuple[dict[str, Any], Any]]:
+    cmd: dict[str, Any] = dict(CMD)
+    return [
+        ({**cmd, "LeftWheelSpeed": math.nan}, 0),
+        ({**cmd, "RightWheelSpeed": math.inf}, 0),
+        ({**cmd, "LeftWheelSpeed": -math.inf}, 0),
+        ({**cmd, "LeftWheelSpeed": 32.768}, 0),  # beyond the slack of the DBC's maximum
+        ({**cmd, "RightWheelSpeed": -40.0}, 0),
+        ({**cmd, "Enable": 2}, 0),
+        ({**cmd, "Enable": "yes"}, 0),
+        ({**cmd, "Enable": None}, 0),
+        ({"LeftWheelSpeed": 1.0, "Enable": 1}, 0),  # missing
+        ({**cmd, "Brake": 1}, 0),  # unexpected
+        ({"LeftWheelSpeed": 1.0, "RightWheelSpeed": 1.0, "Brake": 1}, 0),  # one for the other
+        (cmd, 16),
+        (cmd, -1),
+        (cmd, True),
+        (cmd, 1.0),
+    ]
+
+
+@pytest.mark.parametrize(("values", "counter"), _bad_wheel_commands())
+def test_compiled_encoder_refuses_what_the_generic_path_refuses(
+    values: dict[str, Any], counter: Any
+) -> None:
+    """The compiled WheelCommand encoder declines (None) anything it cannot check itself, and
+    ``encode`` then raises the generic path's error, message for message."""
+    encoder = CODEC.layouts["WheelCommand"].encoder
+    assert encoder is not None
+    assert encoder(values, counter) is None
+    expected = _refusal(lambda: CODEC.encode_generic("WheelCommand", values, counter))
+    assert _refusal(lambda: CODEC.encode("WheelCommand", values, counter)) == expected
+    if counter == 0:  # the transmitter supplies its own counter: only bad values apply
+        tx = Transmitter(CODEC)
+        assert _refusal(lambda: tx.next_frame("WheelCommand", values)) == expected
+        assert tx.counter("WheelCommand") == 0  # a refused frame leaves no gap
+
+
+def test_compiled_encoder_takes_the_slack_and_the_ends_like_cantools() -> None:
+    for left in (32.767, -32.767, 32.767 + 1e-10, -32.767 - 1e-10, 0.0, -0.0, 0.0004, 0.0005):
+        values = {**CMD, "LeftWheelSpeed": left}
+        assert CODEC.encode("WheelCommand", values, 5) == cantools_encode(
+            DB, "WheelCommand", values, 5
+        )
+
+
+def test_transmitter_counter_can_be_set_and_read() -> None:
+    tx = Transmitter(CODEC)
+    assert tx.counter("WheelCommand") == 0
+    tx.set_counter("WheelCommand", 14)
+    assert tx.counter("WheelCommand") == 14
+    assert tx.next_frame("WheelCommand", CMD)[1][6] & 0x0F == 14
+    assert tx.next_frame("WheelCommand", CMD)[1][6] & 0x0F == 15
+    assert tx.next_frame("WheelCommand", CMD)[1][6] & 0x0F == 0  # wraps
+    assert tx.counter("Joystick") == 0  # each message its own
+    for bad in (16, -1, True, 1.5):
+        with pytest.raises(ValueError):
+            tx.set_counter("WheelCommand", bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError):
+        tx.set_counter("NoSuchMessage", 1)
+    assert tx.counter("WheelCommand") == 1  # refusals change nothing
+    tx.reset("WheelCommand")
+    assert tx.counter("WheelCommand") == 0
+
+
 # ---- cost ------------------------------------------------------------------------------------
 
 
