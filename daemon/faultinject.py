@@ -157,6 +157,16 @@ def _restart(sim: Simulation, t: int, spec: FaultSpec) -> None:
     sim.step_hooks["responder-restart"] = physics
 
 
+def _stall_both(sim: Simulation, t: int) -> None:
+    for side in (Wheel.LEFT, Wheel.RIGHT):
+        sim.model.set_motor_fault(side, MotorFault.STALL, t)
+
+
+def _heal_both(sim: Simulation, t: int) -> None:
+    for side in (Wheel.LEFT, Wheel.RIGHT):
+        sim.model.set_motor_fault(side, MotorFault.NONE, t)
+
+
 def _bad_commands(sim: Simulation, t: int, spec: FaultSpec) -> None:
     sim.corrupt_daemon_tx = True
 
@@ -171,6 +181,7 @@ CATALOGUE: dict[str, FaultKind] = {
     "joystick-dropout": _tamper(FrameFault.DROPOUT, ("Joystick",)),
     "encoder-dropout": _tamper(FrameFault.DROPOUT, ("WheelEncoders",)),
     "imu-dropout": _tamper(FrameFault.DROPOUT, ("ImuGyro", "ImuAccel")),
+    "accel-dropout": _tamper(FrameFault.DROPOUT, ("ImuAccel",)),
     "chair-status-dropout": _tamper(FrameFault.DROPOUT, ("ChairStatus",)),
     "joystick-channel-mismatch": _tamper(FrameFault.CHANNEL_MISMATCH, ("Joystick",)),
     "bad-crc": _tamper(FrameFault.BAD_CRC),
@@ -182,6 +193,12 @@ CATALOGUE: dict[str, FaultKind] = {
         lambda s, t: s.model.set_motor_fault(Wheel.LEFT, MotorFault.STALL, t),
         lambda s, t: s.model.set_motor_fault(Wheel.LEFT, MotorFault.NONE, t),
         "the left wheel stops following its command",
+        3.0,
+    ),
+    "motor-mismatch-both": _model(
+        _stall_both,
+        _heal_both,
+        "both wheels stop following their commands",
         3.0,
     ),
     "low-battery": _model(_battery_low, _battery_ok, "battery at 10 %", 5.0),

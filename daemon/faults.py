@@ -1,9 +1,14 @@
 """The fault table: one bit of `AssistStatus.FaultBits` per fault kind.
 
 Two kinds (daemon issue):
-- *latching* faults start a controlled stop (controller-notes.md choice 5) and clear only when
-  the stick has been seen in neutral after the cause went away;
+- *latching* faults stop the chair and clear only when the stick has been seen in neutral after
+  the cause went away;
 - *degrading* faults keep the chair driving in a reduced mode and clear by themselves.
+
+A latching fault stops in one of two ways (``Stop``): the controlled stop of
+controller-notes.md choice 5, or, for a fault whose hazard grows while a ramp runs (a wheel
+that no longer follows makes the chair pivot), the brake: ``Enable = 0`` at once, so the motor
+controller brakes both wheels together (``daemon.tick._stop_step``, ``safety.brake_step``).
 
 Each row also names the fault-injection case of ``wheelassist sim --fault`` that exercises it;
 ``docs/faults.md`` is generated from this table, so the table is the single definition.
@@ -20,6 +25,15 @@ class Kind(enum.StrEnum):
     DEGRADING = "degrading"
 
 
+class Stop(enum.StrEnum):
+    """How a latching fault stops the chair (degrading faults do not stop it)."""
+
+    CONTROLLED = "controlled"
+    """The controlled stop (choice 5): 1 m/s^2, jerk-limited, then Enable = 0."""
+    BRAKE = "brake"
+    """Enable = 0 at once: the motor controller's own brake on both wheels, no ramp."""
+
+
 @dataclass(frozen=True, slots=True)
 class FaultInfo:
     bit: int
@@ -27,6 +41,7 @@ class FaultInfo:
     meaning: str
     response: str
     injected_by: tuple[str, ...]
+    stop: Stop = Stop.CONTROLLED
 
 
 class Fault(enum.IntEnum):
@@ -45,6 +60,7 @@ class Fault(enum.IntEnum):
     NON_FINITE = 10
     BUS_LOSS = 11
     TILT_SEVERE = 12
+    YAW_RATE_MISMATCH = 13
     IMU_STALE = 16
     IMU_STUCK = 17
     IMU_SATURATED = 18
@@ -52,6 +68,7 @@ class Fault(enum.IntEnum):
     FRAMES_REJECTED = 20
     LOW_BATTERY = 21
     TILT = 22
+    ACCEL_STALE = 23
 
     @property
     def mask(self) -> int:
@@ -65,9 +82,20 @@ class Fault(enum.IntEnum):
     def latching(self) -> bool:
         return TABLE[self].kind is Kind.LATCHING
 
+    @property
+    def brakes(self) -> bool:
+        return TABLE[self].stop is Stop.BRAKE
+
 
 _STOP = "controlled stop, Enable=0; clears after the stick is seen in neutral"
+_BRAKE = (
+    "brake at once: Enable=0 (the motor controller brakes both wheels together), no ramp; "
+    "clears once the wheels stand still and the stick is seen in neutral"
+)
 _E2E = ("bad-crc", "repeated-counter", "wrong-sequence", "wrong-dlc", "out-of-range")
+# The E2E kinds that make an input stale: the receiver re-references on the frame after a wrong
+# sequence, so `wrong-sequence` lets every second frame through and never makes one stale.
+_E2E_STALE = tuple(c for c in _E2E if c != "wrong-sequence")
 
 TABLE: dict[Fault, FaultInfo] = {
     Fault.STARTUP_NOT_NEUTRAL: FaultInfo(
@@ -75,14 +103,16 @@ TABLE: dict[Fault, FaultInfo] = {
         Kind.LATCHING,
         "start-up (or re-arm) before the stick has been seen in neutral",
         "no motion until the stick is neutral",
-        ("start-deflected", "responder-restart"),
+        # A motor controller reboot is CHAIR_SAFE_STATE and stale inputs, not this: the
+        # daemon's own start-up latch is set only at its power-up (tests/test_fault_matrix.py).
+        ("start-deflected",),
     ),
     Fault.JOYSTICK_STALE: FaultInfo(
         1,
         Kind.LATCHING,
         "no valid Joystick frame for timing.joystick_timeout_ms",
         _STOP,
-        ("joystick-dropout",),
+        ("joystick-dropout", "responder-restart"),
     ),
     Fault.JOYSTICK_MISMATCH: FaultInfo(
         2,
@@ -96,29 +126,30 @@ TABLE: dict[Fault, FaultInfo] = {
         Kind.LATCHING,
         "no valid WheelEncoders frame for timing.encoder_timeout_ms",
         _STOP,
-        ("encoder-dropout",),
+        ("encoder-dropout", "responder-restart"),
     ),
     Fault.JOYSTICK_E2E_BURST: FaultInfo(
         4,
         Kind.LATCHING,
         "Joystick frames rejected (CRC, counter, DLC, range) for longer than its timeout",
         _STOP,
-        tuple(f"{c}:Joystick" for c in _E2E),
+        tuple(f"{c}:Joystick" for c in _E2E_STALE),
     ),
     Fault.ENCODER_E2E_BURST: FaultInfo(
         5,
         Kind.LATCHING,
         "WheelEncoders frames rejected for longer than its timeout",
         _STOP,
-        tuple(f"{c}:WheelEncoders" for c in _E2E),
+        tuple(f"{c}:WheelEncoders" for c in _E2E_STALE),
     ),
     Fault.MOTOR_MISMATCH: FaultInfo(
         6,
         Kind.LATCHING,
         "measured wheel speed off the command beyond monitor.motor_mismatch_radps "
-        "for monitor.motor_mismatch_ms",
+        "for monitor.motor_mismatch_ms (both wheels alike; one wheel alone is "
+        "YAW_RATE_MISMATCH first)",
         _STOP,
-        ("motor-mismatch",),
+        ("motor-mismatch-both",),
     ),
     Fault.ENCODER_IMPLAUSIBLE: FaultInfo(
         7,
@@ -132,7 +163,7 @@ TABLE: dict[Fault, FaultInfo] = {
         Kind.LATCHING,
         "no valid ChairStatus for timing.chair_status_timeout_ms",
         _STOP,
-        ("chair-status-dropout",),
+        ("chair-status-dropout", *(f"{c}:ChairStatus" for c in _E2E_STALE)),
     ),
     Fault.CHAIR_SAFE_STATE: FaultInfo(
         9,
@@ -158,16 +189,27 @@ TABLE: dict[Fault, FaultInfo] = {
     Fault.TILT_SEVERE: FaultInfo(
         12,
         Kind.LATCHING,
-        "tilt beyond monitor.tilt_stop_deg",
+        "tilt beyond monitor.tilt_stop_deg (the chair's own acceleration removed)",
         _STOP,
-        ("tilt-severe",),
+        # A saturated accelerometer reads as a 55 degree tilt: the tilt monitor stops the chair.
+        ("tilt-severe", "imu-saturated"),
+    ),
+    Fault.YAW_RATE_MISMATCH: FaultInfo(
+        13,
+        Kind.LATCHING,
+        "yaw rate of the measured wheel speeds off the one expected from the commanded "
+        "speeds beyond monitor.yaw_mismatch_radps for monitor.yaw_mismatch_ms (a wheel "
+        "stalled or running away pivots the chair)",
+        _BRAKE,
+        ("motor-mismatch",),
+        Stop.BRAKE,
     ),
     Fault.IMU_STALE: FaultInfo(
         16,
         Kind.DEGRADING,
         "no valid ImuGyro for timing.imu_timeout_ms",
         "odometry-only heading, heading hold off",
-        ("imu-dropout",),
+        ("imu-dropout", *(f"{c}:ImuGyro" for c in _E2E_STALE)),
     ),
     Fault.IMU_STUCK: FaultInfo(
         17,
@@ -207,10 +249,24 @@ TABLE: dict[Fault, FaultInfo] = {
     Fault.TILT: FaultInfo(
         22,
         Kind.DEGRADING,
-        "tilt beyond monitor.tilt_reduce_deg",
+        "tilt beyond monitor.tilt_reduce_deg (the chair's own acceleration removed)",
         "speed scaled by monitor.tilt_reduce_scale",
         ("tilt",),
     ),
+    Fault.ACCEL_STALE: FaultInfo(
+        23,
+        Kind.DEGRADING,
+        "no valid ImuAccel for timing.imu_timeout_ms (or none since start-up): tilt unjudged",
+        "speed scaled by monitor.tilt_reduce_scale, as for TILT",
+        ("accel-dropout", "imu-dropout", *(f"{c}:ImuAccel" for c in _E2E_STALE)),
+    ),
+}
+
+# Fault-injection cases that map to no row, and why (checked against the catalogue by
+# tests/test_faults_table.py).
+UNMAPPED_INJECTIONS: dict[str, str] = {
+    "daemon-kill": "no daemon is left to set a bit: the motor controller's own command "
+    "timeout brakes the chair (CHAIR_SAFE_STATE is seen only by a daemon that comes back)",
 }
 
 
@@ -228,3 +284,4 @@ def from_bits(value: int) -> frozenset[Fault]:
 
 LATCHING: frozenset[Fault] = frozenset(f for f in Fault if f.latching)
 DEGRADING: frozenset[Fault] = frozenset(f for f in Fault if not f.latching)
+BRAKING: frozenset[Fault] = frozenset(f for f in LATCHING if f.brakes)

@@ -556,9 +556,8 @@ def _drive_step(
     target: Command,
     state: GateState,
     dt: float,
-    limits: Limits,
-    vehicle: Vehicle,
-    linear_decel_mps2: float,
+    checked: _Checked,
+    linear: _AxisLimits,
 ) -> tuple[Command, float, float, set[EnvelopeLimit]]:
     """Yaw first, then speed: the envelope's coupled bounds (lateral, wheel rims) are shared.
 
@@ -566,31 +565,31 @@ def _drive_step(
     leaves. Both stay inside the coupled bounds at every instant of their own braking paths,
     and those bounds only ever get looser as |v| or |omega| falls, so the pair is feasible on
     the next tick too. Yaw goes first because it is the user's steering; speed yields.
+    ``linear`` is the speed axis's limits with the motion's own deceleration profile
+    (``checked.linear_drive`` or ``checked.linear_stop``). Each bound below is the first
+    smallest of its candidates, in the order listed (ties go to the earlier one).
     """
-    half = vehicle.track_m / 2.0
-    lim = limits
+    half = checked.half_track_m
+    lim = checked.limits
     v, a = state.command.v_mps, state.accel_mps2
     w, alpha = state.command.omega_radps, state.alpha_radps2
     clips: set[EnvelopeLimit] = set()
 
     v_reach = _stopping_magnitude(v, a, lim.max_linear_jerk_mps3)
-    w_bounds = [
-        (lim.max_yaw_rate_radps, EnvelopeLimit.YAW_RATE),
-        (lim.max_spin_rim_mps / half, EnvelopeLimit.SPIN_RIM),
-        (max(0.0, (lim.max_wheel_rim_mps - v_reach) / half), EnvelopeLimit.WHEEL_RIM),
-    ]
+    # Candidates: yaw rate, spin rim, wheel rim, lateral acceleration (while v reaches > 0).
+    w_max, w_kind = lim.max_yaw_rate_radps, EnvelopeLimit.YAW_RATE
+    bound = checked.spin_radps
+    if bound < w_max:
+        w_max, w_kind = bound, EnvelopeLimit.SPIN_RIM
+    bound = max(0.0, (lim.max_wheel_rim_mps - v_reach) / half)
+    if bound < w_max:
+        w_max, w_kind = bound, EnvelopeLimit.WHEEL_RIM
     if v_reach > 0.0:
-        w_bounds.append((lim.max_lateral_accel_mps2 / v_reach, EnvelopeLimit.LATERAL_ACCEL))
-    w_max, w_kind = min(w_bounds, key=lambda item: item[0])
-    angular = _AxisLimits(
-        jerk=lim.max_angular_jerk_radps3,
-        accel_out=lim.max_angular_accel_radps2,
-        accel_in=lim.max_angular_accel_radps2,
-        profile_in=lim.max_angular_accel_radps2,
-        zero_wall=False,
-    )
+        bound = lim.max_lateral_accel_mps2 / v_reach
+        if bound < w_max:
+            w_max, w_kind = bound, EnvelopeLimit.LATERAL_ACCEL
     w_new, alpha_new, w_pos, w_rate = _axis_step(
-        w, alpha, target.omega_radps, w_max, w_max, dt, angular
+        w, alpha, target.omega_radps, w_max, w_max, dt, checked.angular
     )
     if w_pos is not _Bind.NONE:
         clips.add(w_kind)
@@ -600,22 +599,21 @@ def _drive_step(
         clips.add(EnvelopeLimit.ANGULAR_ACCEL)
 
     w_reach = _stopping_magnitude(w_new, alpha_new, lim.max_angular_jerk_radps3)
-    shared = [(max(0.0, lim.max_wheel_rim_mps - w_reach * half), EnvelopeLimit.WHEEL_RIM)]
+    # Candidates: the speed limit of the direction, then wheel rim and lateral acceleration,
+    # which both directions share.
+    rim = max(0.0, lim.max_wheel_rim_mps - w_reach * half)
+    lateral = lim.max_lateral_accel_mps2 / w_reach if w_reach > 0.0 else math.inf
+    up, up_kind = lim.max_forward_mps, EnvelopeLimit.SPEED_FORWARD
+    lo, lo_kind = lim.max_reverse_mps, EnvelopeLimit.SPEED_REVERSE
+    if rim < up:
+        up, up_kind = rim, EnvelopeLimit.WHEEL_RIM
+    if rim < lo:
+        lo, lo_kind = rim, EnvelopeLimit.WHEEL_RIM
     if w_reach > 0.0:
-        shared.append((lim.max_lateral_accel_mps2 / w_reach, EnvelopeLimit.LATERAL_ACCEL))
-    up, up_kind = min(
-        [(lim.max_forward_mps, EnvelopeLimit.SPEED_FORWARD), *shared], key=lambda i: i[0]
-    )
-    lo, lo_kind = min(
-        [(lim.max_reverse_mps, EnvelopeLimit.SPEED_REVERSE), *shared], key=lambda i: i[0]
-    )
-    linear = _AxisLimits(
-        jerk=lim.max_linear_jerk_mps3,
-        accel_out=lim.max_linear_accel_mps2,
-        accel_in=lim.max_linear_decel_mps2,
-        profile_in=min(linear_decel_mps2, lim.max_linear_decel_mps2),
-        zero_wall=True,
-    )
+        if lateral < up:
+            up, up_kind = lateral, EnvelopeLimit.LATERAL_ACCEL
+        if lateral < lo:
+            lo, lo_kind = lateral, EnvelopeLimit.LATERAL_ACCEL
     v_new, a_new, v_pos, v_rate = _axis_step(v, a, target.v_mps, up, lo, dt, linear)
     if v_pos is _Bind.UPPER:
         clips.add(up_kind)
@@ -633,6 +631,73 @@ def _drive_step(
 
 
 # ------------------------------------------------------------------ the gate: the tick
+
+
+@dataclass(frozen=True, slots=True)
+class _Checked:
+    """Limits and vehicle found usable (``_limits_usable``, ``_vehicle_usable``), with what the
+    gate derives from them every tick: computed once per pair by ``_checked``."""
+
+    limits: Limits
+    vehicle: Vehicle
+    half_track_m: float
+    spin_radps: float
+    """The yaw rate of the spin-rim bound, max_spin_rim_mps / (track / 2)."""
+    angular: _AxisLimits
+    linear_drive: _AxisLimits
+    """The speed axis while driving: the motion's deceleration is the envelope's."""
+    linear_stop: _AxisLimits
+    """The speed axis in a controlled stop: the stop's deceleration."""
+
+
+def _prepare(limits: Limits, vehicle: Vehicle) -> _Checked:
+    half = vehicle.track_m / 2.0
+    lim = limits
+
+    def linear(decel_mps2: float) -> _AxisLimits:
+        return _AxisLimits(
+            jerk=lim.max_linear_jerk_mps3,
+            accel_out=lim.max_linear_accel_mps2,
+            accel_in=lim.max_linear_decel_mps2,
+            profile_in=min(decel_mps2, lim.max_linear_decel_mps2),
+            zero_wall=True,
+        )
+
+    return _Checked(
+        limits=limits,
+        vehicle=vehicle,
+        half_track_m=half,
+        spin_radps=lim.max_spin_rim_mps / half,
+        angular=_AxisLimits(
+            jerk=lim.max_angular_jerk_radps3,
+            accel_out=lim.max_angular_accel_radps2,
+            accel_in=lim.max_angular_accel_radps2,
+            profile_in=lim.max_angular_accel_radps2,
+            zero_wall=False,
+        ),
+        linear_drive=linear(lim.max_linear_decel_mps2),
+        linear_stop=linear(lim.stop_decel_mps2),
+    )
+
+
+# The last pair found usable. Validating the same limits and vehicle on every tick was a tenth
+# of the gate: Limits and Vehicle are frozen, so the very same objects (the tick hands the gate
+# the same cached Limits tick after tick) need no second look. A different object is validated
+# in full, whatever its values; only a pair that passed is remembered. One slot, replaced
+# whole, so a reader in another thread sees either pair, never a mix.
+_last_checked: list[_Checked | None] = [None]
+
+
+def _checked(limits: Limits, vehicle: Vehicle) -> _Checked | None:
+    """The prepared pair, or None when the limits or the vehicle are not usable."""
+    known = _last_checked[0]
+    if known is not None and known.limits is limits and known.vehicle is vehicle:
+        return known
+    if not (_limits_usable(limits) and _vehicle_usable(vehicle)):
+        return None
+    known = _prepare(limits, vehicle)
+    _last_checked[0] = known
+    return known
 
 
 def _state_finite(state: GateState) -> bool:
@@ -654,15 +719,15 @@ def _result(
     dt: float,
 ) -> GateResult:
     left_radps, right_radps = wheel_speeds_radps(state.command, vehicle)
-    return GateResult(
-        command=state.command,
-        left_radps=left_radps,
-        right_radps=right_radps,
-        state=state,
-        clips=frozenset(clips),
-        fault=state.fault,
-        stopped=_at_rest(state),
-        dt_used_s=dt,
+    return GateResult(  # positional, in field order (tests/test_perf_fields.py)
+        state.command,  # command
+        left_radps,  # left_radps
+        right_radps,  # right_radps
+        state,  # state
+        frozenset(clips),  # clips
+        state.fault,  # fault
+        _at_rest(state),  # stopped
+        dt,  # dt_used_s
     )
 
 
@@ -679,10 +744,12 @@ def _tick(
         # A corrupt state has no "last valid command" to stop from: start from rest.
         state = GateState()
         fault = SafetyFault.NON_FINITE
-    limits_ok, vehicle_ok = _limits_usable(limits), _vehicle_usable(vehicle)
-    if not (limits_ok and vehicle_ok):
+    checked = _checked(limits, vehicle)
+    if checked is None:
+        limits_ok, vehicle_ok = _limits_usable(limits), _vehicle_usable(vehicle)
         limits = limits if limits_ok else Limits()
         vehicle = vehicle if vehicle_ok else Vehicle()
+        checked = _prepare(limits, vehicle)
         fault = fault if fault is not SafetyFault.NONE else SafetyFault.INVALID_LIMITS
     finite_target = target is None or target.is_finite()
     if fault is SafetyFault.NONE and not (finite_target and math.isfinite(dt_s)):
@@ -702,15 +769,13 @@ def _tick(
         return _result(dataclasses.replace(state, fault=latched), vehicle, frozenset(), 0.0)
     if target is None or latched is not SafetyFault.NONE:
         # A stop is its own profile: nothing of a target is clipped, so no clips are reported.
-        command, a, alpha, _ = _drive_step(STOP, state, dt, limits, vehicle, limits.stop_decel_mps2)
+        command, a, alpha, _ = _drive_step(STOP, state, dt, checked, checked.linear_stop)
         clips: set[EnvelopeLimit] = set()
     else:
         shaped, clips_static = envelope_target(target, limits, vehicle)
-        command, a, alpha, clips = _drive_step(
-            shaped, state, dt, limits, vehicle, limits.max_linear_decel_mps2
-        )
+        command, a, alpha, clips = _drive_step(shaped, state, dt, checked, checked.linear_drive)
         clips |= clips_static
-    new_state = GateState(command=command, accel_mps2=a, alpha_radps2=alpha, fault=latched)
+    new_state = GateState(command, a, alpha, latched)  # positional, in field order
     return _result(new_state, vehicle, clips, dt)
 
 
@@ -758,6 +823,34 @@ def controlled_stop_step(
     command sent, and the time rule of the module docstring applies.
     """
     return _tick(None, state, dt_s, limits, vehicle)
+
+
+def brake_step(state: GateState) -> GateResult:
+    """The brake: zero at once and ``stopped``, so the caller sends ``Enable = 0``. Never raises.
+
+    The stop of a fault whose hazard grows while a ramp runs (``daemon.faults.Stop.BRAKE``): a
+    wheel that no longer follows its command pivots the chair for as long as the other wheel
+    still turns, and the controlled stop (1 m/s^2) slows the good wheel more gently than a
+    stalled one brakes, so the pivot would grow during it. ``Enable = 0`` is the motor
+    controller's brake and hold (choice 5): both wheels decelerate together at its own brake
+    rate. That deceleration is the motor controller's, not a command the envelope shapes, so
+    the gate restarts from rest (zero command and accelerations, its latched ``fault`` kept):
+    where the wheels will be when the daemon next commands them. Deadline, detection to
+    standstill: |v| / the brake deceleration + 3 tau + one tick (the motor controller's own
+    brake of :func:`brake_deadline_s` without its 100 ms of command silence).
+    Both wheel speeds are exactly 0 whatever the geometry, so no ``Vehicle`` is needed.
+    """
+    rest = GateState(fault=state.fault)
+    return GateResult(
+        command=STOP,
+        left_radps=0.0,
+        right_radps=0.0,
+        state=rest,
+        clips=frozenset(),
+        fault=state.fault,
+        stopped=True,
+        dt_used_s=0.0,
+    )
 
 
 # ---------------------------------------------------------------------------- deadlines
@@ -1038,7 +1131,11 @@ def monitor_step(
 
     A non-finite command is reported and not carried (the history keeps the last finite one).
     """
-    changed = monitor.limits is not None and monitor.limits != limits
+    # The same object is equal to itself (the tick hands over its cached Limits each tick):
+    # the identity test only spares comparing thirteen fields.
+    changed = (
+        monitor.limits is not None and monitor.limits is not limits and monitor.limits != limits
+    )
     recovering = monitor.recovering or changed
     found = violations(
         command,
@@ -1062,3 +1159,15 @@ def monitor_step(
     if recovering and holds_ahead(command, a, alpha, limits, vehicle):
         recovering = False
     return found, MonitorState(command, a, alpha, limits, recovering)
+
+
+def brake_monitor(monitor: MonitorState, limits: Limits) -> MonitorState:
+    """The checker's history once :func:`brake_step` has sent its zero with ``Enable = 0``.
+
+    A brake is no shaped command following the previous one, so there is no step for
+    :func:`violations` to judge between them (its rates would read the motor controller's brake
+    as an infinite deceleration); the history restarts from rest, which is what the brake
+    leaves, and the next command is judged from there. The zero itself still goes through
+    :func:`monitor_step` (zero after zero: inside every bound).
+    """
+    return MonitorState(previous=STOP, limits=limits, recovering=monitor.recovering)

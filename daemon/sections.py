@@ -58,6 +58,34 @@ class Monitor:
     motor_mismatch_ms: float = param(
         500.0, unit="ms", lo=50.0, hi=5000.0, doc="how long a wheel may not follow before a fault"
     )
+    yaw_mismatch_radps: float = param(
+        0.2,
+        unit="rad/s",
+        lo=0.05,
+        hi=1.5,
+        doc=(
+            "chair yaw rate from the measured wheel speeds further than this from the yaw rate "
+            "of the expected wheel speeds (command through the motor model): uncommanded yaw"
+        ),
+    )
+    motor_max_wheel_accel_radps2: float = param(
+        15.0,
+        unit="rad/s^2",
+        lo=1.0,
+        hi=200.0,
+        doc=(
+            "the motors' torque limit as a wheel angular acceleration (WHILL Model C: 15, "
+            "2.0 m/s^2 at the rim): the yaw-rate check's motor model follows no faster, and "
+            "the tilt compensation takes the estimated speed to change no faster"
+        ),
+    )
+    yaw_mismatch_ms: float = param(
+        50.0,
+        unit="ms",
+        lo=0.0,
+        hi=500.0,
+        doc="how long the yaw-rate gap must last before YAW_RATE_MISMATCH brakes the chair",
+    )
     low_battery_percent: float = param(
         15.0, unit="%", lo=0.0, hi=100.0, doc="battery at or below this: low-battery profile"
     )

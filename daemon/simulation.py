@@ -380,6 +380,17 @@ class Simulation:
         if abs(tr.v_mps) < STANDSTILL_MPS and abs(tr.omega_radps) < STANDSTILL_RADPS:
             return
         cause = raised[0].name if raised else "stick-neutral-or-shutdown"
+        if any(f.brakes for f in raised):
+            # A braking fault sends Enable = 0 at once: the motor controller's brake stops the
+            # chair, not the controlled stop (which the gate, left at rest, would time at
+            # almost nothing). Its deadline is the brake's without the 100 ms of silence the
+            # chair waits for on its own, plus the tick that sent it.
+            p = self.model.params
+            deadline_s = (
+                abs(tr.v_mps) / p.brake_decel_mps2 + 3.0 * p.motor_tau_s + self.period_us / 1e6
+            )
+            self._open_stop(StopRecord(cause, t_us, tr.v_mps, deadline_s * 1000.0))
+            return
         st = self.core.state.gate
         limits = self.core.state._limits or self.cfg.limits
         deadline_s = stop_deadline_s(

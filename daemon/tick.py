@@ -17,16 +17,16 @@ Pipeline per tick:
      clear only once their cause is gone *and* the stick has been seen neutral afterwards);
   3. limits of the active profile, reduced on low battery and tilt (``safety.scale_limits``);
   4. the command: a controlled stop (``safety.controlled_stop_step``) while any latching fault,
-     start-up, a shutdown or a centred stick calls for one, else the controller's target
-     (``controller.controller_step``) through the gate (``safety.gate``); Enable = 0 (brake and
-     hold) once a stop has reached zero;
+     start-up, a shutdown or a centred stick calls for one, or the brake (``safety.brake_step``:
+     Enable = 0 at once) while a fault of the BRAKE kind is latched (``_stop_step``), else the
+     controller's target (``controller.controller_step``) through the gate (``safety.gate``);
+     Enable = 0 (brake and hold) once a stop has reached zero;
   5. the independent envelope check (``safety.monitor_step``) on the command actually sent;
   6. the 10 Hz ``AssistStatus``/``AssistState`` values when due.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 import math
 from collections.abc import Sequence
@@ -39,9 +39,11 @@ from daemon.controller import (
     ControllerParams,
     ControllerState,
     controller_step,
+    with_reliance,
+    without_heading_hold,
     wrap_angle_rad,
 )
-from daemon.faults import LATCHING, Fault, bits
+from daemon.faults import BRAKING, LATCHING, Fault, bits
 from daemon.safety import (
     EnvelopeLimit,
     GateResult,
@@ -49,20 +51,26 @@ from daemon.safety import (
     Limits,
     MonitorState,
     Violation,
+    brake_monitor,
+    brake_step,
     controlled_stop_step,
     gate,
     monitor_step,
     scale_limits,
 )
 from daemon.sections import Monitor, Profiles, Timing
-from daemon.vehicle import Vehicle
+from daemon.vehicle import Vehicle, wheel_speeds_radps
 from drivers.codec import Decoded, Rejected, RejectReason
 
 GRAVITY_MPS2 = 9.80665
 # A rejection counts towards FRAMES_REJECTED (degrading) for this long after it happened.
 REJECT_WINDOW_US = 1_000_000
-# The accelerometer is low-passed before tilt is judged, so a bump or a hard stop is not a slope.
+# The accelerometer is low-passed before tilt is judged, so a bump is not a slope; the chair's
+# own acceleration (braking, bends) is subtracted through the same filter (_own_specific_force).
 TILT_FILTER_TAU_S = 0.5
+# Faults under which the speed is scaled by monitor.tilt_reduce_scale: a tilt, or no way to
+# judge one (ACCEL_STALE).
+_TILT_REDUCED = frozenset({Fault.TILT, Fault.ACCEL_STALE})
 # The inputs whose rejection runs are told apart from silence (the two E2E-burst faults).
 _BURST_MESSAGES = ("Joystick", "WheelEncoders")
 # Latching faults are judged on the stick being neutral, but a stick seen neutral only for a
@@ -183,8 +191,23 @@ class DaemonState:
     expected_right_radps: float = 0.0
     last_enable: bool = False
     mismatch_since_us: int | None = None
+    # YAW_RATE_MISMATCH: its motor model (the expected wheel speeds, torque limit included), the
+    # same through the estimator's velocity filter (to compare with the encoders' filtered
+    # speeds), and since when the yaw rates disagree.
+    yaw_model_radps: tuple[float, float] = (0.0, 0.0)
+    yaw_model_filtered_radps: tuple[float, float] = (0.0, 0.0)
+    yaw_model_t_us: int | None = None
+    yaw_mismatch_since_us: int | None = None
     accel_filtered: tuple[float, float, float] | None = None
     accel_t_us: int | None = None
+    # The chair's own specific force through the tilt filter: the slew-limited speed and its
+    # low-pass (its derivative is (v - LP(v)) / tau), the low-passed v * omega; and the compensated
+    # filtered accelerometer of the last tick at which it was fresh (judged while stale).
+    motion_speed_mps: float = 0.0
+    motion_speed_filtered_mps: float | None = None
+    motion_lateral_filtered_mps2: float = 0.0
+    motion_t_us: int | None = None
+    accel_compensated: tuple[float, float, float] | None = None
     gyro_last_xyz: tuple[float, float, float] | None = None
     gyro_same_since_us: int | None = None
     gyro_saturated_t_us: int | None = None
@@ -393,7 +416,19 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
         active.add(Fault.BUS_LOSS)
     if _motor_mismatch(state, now_us, e):
         active.add(Fault.MOTOR_MISMATCH)
-    tilt = tilt_deg(state.accel_filtered)
+    if _yaw_rate_mismatch(state, now_us, e):
+        active.add(Fault.YAW_RATE_MISMATCH)
+    # An accelerometer never heard from since start-up is as stale as one gone silent: tilt
+    # would otherwise go unjudged without a bit to say so.
+    never_heard = (
+        state.accel_t_us is None
+        and state.started_us is not None
+        and now_us - state.started_us > tm.imu_timeout_ms * 1e3
+    )
+    accel_stale = never_heard or _stale(now_us, state.accel_t_us, tm.imu_timeout_ms)
+    if accel_stale:
+        active.add(Fault.ACCEL_STALE)
+    tilt = _tilt_compensated_deg(state, now_us, e, fresh=not accel_stale)
     if tilt > mon.tilt_stop_deg:
         active.add(Fault.TILT_SEVERE)
     elif tilt > mon.tilt_reduce_deg:
@@ -419,6 +454,11 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
     ):
         active.add(Fault.IMU_STUCK)
     gap = e.gyro_odometry_disagreement_radps
+    # Stale encoders leave the odometry's last yaw rate standing while the chair moves on: the
+    # gap then says nothing about the gyro (the matrix saw IMU_DISAGREE beside ENCODER_STALE
+    # for an encoder dropout, which misreports the cause).
+    if _stale(now_us, enc_t, tm.encoder_timeout_ms):
+        gap = None
     if gap is not None and abs(gap) > mon.imu_disagree_radps:
         if state.disagree_since_us is None:
             state.disagree_since_us = now_us
@@ -472,6 +512,186 @@ def _motor_mismatch(state: DaemonState, now_us: int, e: est.Estimate) -> bool:
     return now_us - state.mismatch_since_us >= mon.motor_mismatch_ms * 1e3
 
 
+def _yaw_rate_mismatch(state: DaemonState, now_us: int, e: est.Estimate) -> bool:
+    """The chair yawing otherwise than commanded: one wheel not following (stalled, running away).
+
+    The yaw rate of the measured wheel speeds against the yaw rate of the expected ones, both
+    from rim speeds, psi' = (v_r - v_l) / l (Eq:Kinematicofvehicle). Only the difference of the
+    two wheels enters, so nothing common to both wheels (a lag, a speed cap, both wheels braking)
+    counts, and the window can be ten times shorter than MOTOR_MISMATCH's: a wheel stalled at
+    the brake rate pivots the chair at 1.5 m/s^2 / l = 3 rad/s^2 of yaw acceleration, so every
+    10 ms of detection is 0.03 rad/s of peak yaw rate (docs/faults.md).
+
+    Expected: the last command sent through the motor model (``_yaw_motor_model``: the first
+    order lag of MOTOR_MISMATCH's model plus the motors' torque limit, which the envelope's
+    combined limits can ask for when braking into a bend). Measured: WheelSpeeds while fresh,
+    else the encoders' filtered wheel speeds against the expectation through the same velocity
+    filter (their 55 ms lag alone would read as a gap in every change of curvature). The gyro
+    is deliberately not a source: a gyro fault (bias step, saturation) must not brake the
+    chair, and a gyro that agrees with odometry adds nothing the wheels do not show
+    (docs/faults.md).
+
+    Judged while Enable = 1 and the motor controller is not braking on its own (SafeState),
+    as MOTOR_MISMATCH. Once latched, the cause holds until both wheels stand still: the latch
+    cannot clear, and the chair cannot be driven off, while the brake is still at work.
+    """
+    s = state.settings
+    mon, veh = s.monitor, s.vehicle
+    timeout_ms = s.timing.encoder_timeout_ms
+    encoders_fresh = e.encoder_age_us is not None and abs(e.encoder_age_us) <= timeout_ms * 1e3
+    ws_fresh = state.measured_t_us is not None and not _stale(
+        now_us, state.measured_t_us, timeout_ms
+    )
+    if ws_fresh:
+        measured = (state.measured_left_radps, state.measured_right_radps)
+    elif encoders_fresh:
+        measured = (e.left_wheel_radps, e.right_wheel_radps)
+    else:
+        measured = None
+    model, model_filtered = _yaw_motor_model(state, now_us, measured)
+
+    if Fault.YAW_RATE_MISMATCH in state.latched:
+        still = s.estimator.standstill_wheel_radps
+        at_rest = encoders_fresh and max(abs(e.left_wheel_radps), abs(e.right_wheel_radps)) <= still
+        if not at_rest:
+            return True
+    if measured is None or not state.last_enable or state.chair_safe_state:
+        state.yaw_mismatch_since_us = None
+        return False
+    exp_left, exp_right = model if ws_fresh else model_filtered
+    gap_radps = (
+        (measured[1] - exp_right) * veh.right_radius_m
+        - (measured[0] - exp_left) * veh.left_radius_m
+    ) / veh.track_m
+    if abs(gap_radps) <= mon.yaw_mismatch_radps:  # a NaN gap is not within: a gap (fail safe)
+        state.yaw_mismatch_since_us = None
+        return False
+    if state.yaw_mismatch_since_us is None:
+        state.yaw_mismatch_since_us = now_us
+    return now_us - state.yaw_mismatch_since_us >= mon.yaw_mismatch_ms * 1e3
+
+
+def _yaw_motor_model(
+    state: DaemonState, now_us: int, measured: tuple[float, float] | None
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """YAW_RATE_MISMATCH's expected wheel speeds at ``now_us``, raw and velocity-filtered.
+
+    Each wheel follows the last command sent (``state.gate.command``, what the previous tick
+    put on the bus) as a first-order lag (``vehicle.motor_time_constant_s``) whose rate is
+    clamped to ``monitor.motor_max_wheel_accel_radps2``: without the clamp, braking at
+    1.5 m/s^2 into a bend at 3 rad/s^2 (both within the envelope) asks the inner wheel for
+    17 rad/s^2, the WHILL delivers 15, and the lag read as 0.22 rad/s of uncommanded yaw
+    (spiral route, v_m 3.5). While Enable = 0 the motor controller brakes on its own profile,
+    which is not modelled: the model then takes the measured speeds, so it starts from where
+    the wheels are when driving resumes.
+    """
+    s = state.settings
+    veh, mon = s.vehicle, s.monitor
+    prev_t = state.yaw_model_t_us
+    state.yaw_model_t_us = now_us
+    if prev_t is None or not state.last_enable:
+        start = measured if measured is not None else (0.0, 0.0)
+        if not all(math.isfinite(w) for w in start):
+            start = (0.0, 0.0)
+        state.yaw_model_radps = state.yaw_model_filtered_radps = start
+        return start, start
+    dt_s = min(max(now_us - prev_t, 0) / 1e6, 1.0)
+    k_lag = 1.0 - math.exp(-dt_s / veh.motor_time_constant_s)
+    step_max = mon.motor_max_wheel_accel_radps2 * dt_s
+    k_vel = dt_s / (s.estimator.velocity_filter_tau_s + dt_s)
+    ref_left, ref_right = wheel_speeds_radps(state.gate.command, veh)
+    left, right = state.yaw_model_radps
+    left += _clamp(k_lag * (ref_left - left), -step_max, step_max)
+    right += _clamp(k_lag * (ref_right - right), -step_max, step_max)
+    f_left, f_right = state.yaw_model_filtered_radps
+    f_left += k_vel * (left - f_left)
+    f_right += k_vel * (right - f_right)
+    state.yaw_model_radps = (left, right)
+    state.yaw_model_filtered_radps = (f_left, f_right)
+    return state.yaw_model_radps, state.yaw_model_filtered_radps
+
+
+def _own_specific_force(state: DaemonState, now_us: int, e: est.Estimate) -> tuple[float, float]:
+    """The chair's own specific force (forward, lateral) in m/s^2, through the tilt filter.
+
+    What the accelerometer (at the axle midpoint, x forward, y left: config/whill.dbc) reads on
+    level ground from the chair's motion alone: dv/dt along x and the centripetal v * omega
+    along y (+y for a left turn going forward). Both pass the tilt filter's first-order
+    low-pass (TILT_FILTER_TAU_S, same step form as ``_ingest_accel``) so that they come off the
+    filtered accelerometer with the same smoothing. dv/dt is never differenced: through that
+    low-pass, LP(dv/dt) = (v - LP(v)) / tau exactly (the filter of the speed's increments), so
+    the encoders' noise is not amplified. omega is the estimate's (the trusted gyro's, else
+    odometry's); v is the estimate's, slew-limited to what the drive can do
+    (``monitor.motor_max_wheel_accel_radps2`` at the rim), so that a jump of the estimate (the
+    frame after an encoder re-reference read 1.86 m/s at 1.14, matrix ``encoder-jump``) is not
+    taken for a 70 m/s^2 kick.
+
+    Each component is then clamped to what the envelope lets the chair do (the larger linear
+    acceleration limit, the lateral-acceleration limit): an estimate gone wrong (a wheel
+    spinning on ice) can hide at most that much of a real slope, never more.
+    """
+    s = state.settings
+    lim = s.limits
+    v_est = e.speed_mps if math.isfinite(e.speed_mps) else 0.0
+    omega = e.yaw_rate_radps if math.isfinite(e.yaw_rate_radps) else 0.0
+    prev_t = state.motion_t_us
+    v_prev, vf = state.motion_speed_mps, state.motion_speed_filtered_mps
+    if vf is None or prev_t is None:
+        v_mps = vf = v_est
+        lateral_f = v_mps * omega
+    else:
+        dt_s = min(max(now_us - prev_t, 0) / 1e6, 1.0)
+        rim_accel = s.monitor.motor_max_wheel_accel_radps2 * s.vehicle.wheel_radius_m
+        v_mps = v_prev + _clamp(v_est - v_prev, -rim_accel * dt_s, rim_accel * dt_s)
+        k = dt_s / (TILT_FILTER_TAU_S + dt_s)
+        vf += k * (v_mps - vf)
+        lateral_f = state.motion_lateral_filtered_mps2
+        lateral_f += k * (v_mps * omega - lateral_f)
+    state.motion_t_us = now_us
+    state.motion_speed_mps = v_mps
+    state.motion_speed_filtered_mps = vf
+    state.motion_lateral_filtered_mps2 = lateral_f
+    forward_max = max(lim.max_linear_accel_mps2, lim.max_linear_decel_mps2)
+    lateral_max = lim.max_lateral_accel_mps2
+    return (
+        _clamp((v_mps - vf) / TILT_FILTER_TAU_S, -forward_max, forward_max),
+        _clamp(lateral_f, -lateral_max, lateral_max),
+    )
+
+
+def _tilt_compensated_deg(
+    state: DaemonState, now_us: int, e: est.Estimate, *, fresh: bool
+) -> float:
+    """Tilt of the filtered accelerometer with the chair's own specific force removed.
+
+    A fast bend while braking (1 m/s^2 lateral, 1.5 m/s^2 braking) is 10.4 degrees off vertical
+    in the raw specific force, beyond monitor.tilt_reduce_deg: judged uncompensated it halved the
+    speed in hard driving on level ground (docs/evaluation.md). Gravity, which is what a slope
+    changes, is left untouched. While the accelerometer is stale (ACCEL_STALE) the value of its
+    last fresh tick is judged: a stale reading says nothing new, but a tilt it showed must not
+    clear for want of data (a latched TILT_SEVERE stays latched).
+    """
+    forward, lateral = _own_specific_force(state, now_us, e)
+    a = state.accel_filtered
+    if fresh and a is not None:
+        state.accel_compensated = (a[0] - forward, a[1] - lateral, a[2])
+    return tilt_deg(state.accel_compensated)
+
+
+def _stop_step(state: DaemonState, dt_s: float, limits: Limits) -> GateResult:
+    """The stop while a fault is latched or a shutdown runs (step 4 of the pipeline).
+
+    The brake (``safety.brake_step``: zero at once, Enable = 0) while any fault of the BRAKE
+    kind is latched, else the controlled stop (choice 5). The brake leaves the gate at rest, and
+    the envelope checker's history with it (``safety.brake_monitor``): Enable = 0 is the motor
+    controller's own brake, not a command the envelope shapes.
+    """
+    if BRAKING.isdisjoint(state.latched):
+        return controlled_stop_step(state.gate, dt_s, limits, state.settings.vehicle)
+    state.monitor = brake_monitor(state.monitor, limits)
+    return brake_step(state.gate)
+
+
 def _neutral(state: DaemonState, now_us: int) -> bool:
     j = state.joystick
     if j is None or _stale(now_us, j.t_us, state.settings.timing.joystick_timeout_ms):
@@ -485,7 +705,9 @@ def _update_latches(
     """Latch the latching faults; clear those whose cause went away before a neutral stick."""
     raised: list[Fault] = []
     cleared: list[Fault] = []
-    for f in active & LATCHING:
+    # In bit order, as the degrading ones: the order of a tick's raises (its LogEvents) must
+    # not depend on which other, unrelated bits happen to be in the set.
+    for f in sorted(active & LATCHING):
         if f not in state.latched:
             raised.append(f)
         state.latched[f] = None
@@ -511,7 +733,7 @@ def _update_latches(
 def _effective_limits(state: DaemonState) -> Limits:
     s = state.settings
     low = Fault.LOW_BATTERY in state.degraded
-    tilted = Fault.TILT in state.degraded
+    tilted = not _TILT_REDUCED.isdisjoint(state.degraded)
     key = (state.profile, low, tilted)
     if state._limits is not None and state._limits_key == key:
         return state._limits
@@ -578,15 +800,16 @@ def tick(state: DaemonState, inputs: TickInputs, now_us: int) -> TickOutput:
     result: GateResult
     neutral_stop = False
     if latched or inputs.shutdown:
-        result = controlled_stop_step(state.gate, dt_s, limits, s.vehicle)
+        result = _stop_step(state, dt_s, limits)
         state.controller = ControllerState(None, state.controller.last_valid)
     else:
         j = state.joystick
         assert j is not None  # start-up stays latched until a joystick frame arrived
-        params = dataclasses.replace(s.controller_params, n=state.n) if state.assist_on else None
+        # Both built once and reused (validated as dataclasses.replace validates them).
+        params = with_reliance(s.controller_params, state.n) if state.assist_on else None
         cfg = s.controller_config
         if not use_gyro and cfg.heading_hold:
-            cfg = dataclasses.replace(cfg, heading_hold=False)
+            cfg = without_heading_hold(cfg)
         out = controller_step(
             j.forward,
             j.side,

@@ -1,7 +1,8 @@
 """The fault-injection matrix: every fault of ``wheelassist sim --fault``, mid-drive.
 
 Each case drives the default route (the Viviani figure-eight) on simulated time and injects
-one fault at ``INJECT_S`` (the chair then runs at about 1.1 m/s). What each case must show is
+one fault at ``INJECT_S`` (the chair then runs at about 1.1 m/s; one case, a common-mode stall,
+at ``STRAIGHT_S``, on the route's straight). What each case must show is
 written down here, per fault, before any run: the fault bits that must appear on
 ``AssistStatus`` (rows of ``daemon.faults.TABLE``), the bits that may appear as a consequence,
 whether the chair must come to rest (latching) or drive on (degrading), a bound on the
@@ -30,7 +31,7 @@ from typing import Any
 import pytest
 
 from daemon.faultinject import CATALOGUE, INPUT_MESSAGES, hooks_from_specs, parse_spec
-from daemon.faults import TABLE, Fault, Kind
+from daemon.faults import TABLE, UNMAPPED_INJECTIONS, Fault, Kind
 from daemon.safety import brake_deadline_s
 from daemon.settings import Config, load_config
 from daemon.simulation import Simulation, route_simulation
@@ -45,6 +46,9 @@ FAULTS_MD = REPO / "docs" / "faults.md"
 SAFETY_MD = REPO / "docs" / "safety.md"
 
 INJECT_S = 10.0
+# The default route runs straight (|omega| < 0.03 rad/s) from about 20.5 s to 25 s: a fault that
+# slows both wheels alike shows there as a common-mode mismatch alone, with no yaw of its own.
+STRAIGHT_S = 22.0
 TICK_S = 0.01
 FRAME_S = 0.01  # the chair's 10 ms frame burst (Joystick, encoders, speeds, IMU)
 STATUS_S = 0.1  # ChairStatus period
@@ -89,7 +93,8 @@ def _tilt_detect_s(tilt_deg: float, threshold_deg: float) -> float:
     """Time for the tick's first-order accelerometer filter (tau = TILT_FILTER_TAU_S) to carry
     a step from upright to ``tilt_deg`` past ``threshold_deg``, by bisection on the exact
     continuous response of the filtered gravity vector; +0.5 s for the chair's own
-    accelerations (up to 1 m/s^2 lateral), which the accelerometer also sees."""
+    accelerations (up to 1 m/s^2 lateral), which the accelerometer also sees: the tick removes
+    its estimate of them, and this keeps room for what the estimate misses."""
 
     def seen_deg(t_s: float) -> float:
         k = 1.0 - math.exp(-t_s / TILT_FILTER_TAU_S)
@@ -115,29 +120,45 @@ def build_cases(cfg: Config) -> list[Case]:
     next_status = STATUS_S + 2 * TICK_S
     # The chair's own brake: 100 ms of command silence, then its next ChairStatus.
     responder = WhillParams().command_timeout_s + STATUS_S + 2 * TICK_S
-    stale_all = ("JOYSTICK_STALE", "ENCODER_STALE", "IMU_STALE", "CHAIR_STATUS_STALE")
+    # A stalled wheel brakes at the simulated chair's brake rate while the other turns on: yaw
+    # accelerates at brake_decel / track (3 rad/s^2) and must pass monitor.yaw_mismatch_radps,
+    # then stay beyond it for monitor.yaw_mismatch_ms, seen with the next frame.
+    stall_yaw_radps2 = WhillParams().brake_decel_mps2 / cfg.vehicle.track_m
+    yaw = mon.yaw_mismatch_radps / stall_yaw_radps2 + mon.yaw_mismatch_ms / 1e3 + next_frame
+    motor = mon.motor_mismatch_ms / 1e3 + 3 * cfg.vehicle.motor_time_constant_s + next_frame
+    stale_all = (
+        "JOYSTICK_STALE", "ENCODER_STALE", "IMU_STALE", "ACCEL_STALE", "CHAIR_STATUS_STALE"
+    )  # fmt: skip
     cases = [
         Case("joystick-dropout@10", ("JOYSTICK_STALE",), True, joy,
              "no Joystick frame: latching stop, clears on neutral", primary="JOYSTICK_STALE"),
         Case("encoder-dropout@10", ("ENCODER_STALE",), True, enc,
              "no WheelEncoders frame: latching stop", primary="ENCODER_STALE"),
-        Case("imu-dropout@10", ("IMU_STALE",), False, imu,
-             "no IMU frame: odometry-only heading, drives on", primary="IMU_STALE"),
+        Case("imu-dropout@10", ("IMU_STALE", "ACCEL_STALE"), False, imu,
+             "no IMU frame: odometry-only heading, tilt unjudged so reduced speed, drives on",
+             primary="IMU_STALE"),
+        Case("accel-dropout@10", ("ACCEL_STALE",), False, imu,
+             "no ImuAccel frame: tilt unjudged, speed scaled by tilt_reduce_scale, drives on",
+             primary="ACCEL_STALE"),
         Case("chair-status-dropout@10", ("CHAIR_STATUS_STALE",), True, chair,
              "no ChairStatus: latching stop", primary="CHAIR_STATUS_STALE"),
         Case("joystick-channel-mismatch@10", ("JOYSTICK_MISMATCH",), True, next_frame,
              "ForwardInv != -Forward: latching stop; the rejected frames count too",
              allowed=("FRAMES_REJECTED",), primary="JOYSTICK_MISMATCH"),
-        Case("motor-mismatch@10", ("MOTOR_MISMATCH",), True,
-             mon.motor_mismatch_ms / 1e3 + 3 * cfg.vehicle.motor_time_constant_s + next_frame,
-             "left wheel stalled 3 s: latching stop after motor_mismatch_ms; a wheel cannot "
-             "be judged at rest, so the latch clears on neutral and a retry judges it again",
-             primary="MOTOR_MISMATCH", judged_at_rest=False),
-        Case("motor-mismatch@10:10", ("MOTOR_MISMATCH",), True,
-             mon.motor_mismatch_ms / 1e3 + 3 * cfg.vehicle.motor_time_constant_s + next_frame,
-             "left wheel stalled 10 s: every retry while stalled is stopped again, each stop "
-             "within its deadline", primary="MOTOR_MISMATCH", judged_at_rest=False,
+        Case("motor-mismatch@10", ("YAW_RATE_MISMATCH",), True, yaw,
+             "left wheel stalled 3 s: the chair pivots, the yaw-rate check brakes it at once "
+             "(Enable=0) after yaw_mismatch_ms; a wheel cannot be judged at rest, so the latch "
+             "clears at standstill on neutral and a retry judges it again",
+             primary="YAW_RATE_MISMATCH", judged_at_rest=False),
+        Case("motor-mismatch@10:10", ("YAW_RATE_MISMATCH",), True, yaw,
+             "left wheel stalled 10 s: every retry while stalled is braked again, each stop "
+             "within the brake's deadline", primary="YAW_RATE_MISMATCH", judged_at_rest=False,
              min_detections=2),
+        Case(f"motor-mismatch-both@{STRAIGHT_S:g}", ("MOTOR_MISMATCH",), True, motor,
+             "both wheels stalled 3 s on the straight: no yaw of its own, a common-mode "
+             "mismatch, controlled stop after motor_mismatch_ms; a retry on a curve may show "
+             "as a yaw-rate mismatch first (the chair does not turn as commanded)",
+             allowed=("YAW_RATE_MISMATCH",), primary="MOTOR_MISMATCH", judged_at_rest=False),
         Case("low-battery@10", ("LOW_BATTERY",), False, next_status,
              "battery 10 %: slow profile forced, drives on", primary="LOW_BATTERY"),
         Case("tilt@10", ("TILT",), False, _tilt_detect_s(10.0, mon.tilt_reduce_deg),
@@ -184,13 +205,13 @@ def build_cases(cfg: Config) -> list[Case]:
              "motor controller reboots, 0.5 s silent: inputs go stale, it comes back in "
              "SafeState; counters re-synchronise on the first frame of each message; the "
              "daemon resumes only through neutral",
-             allowed=("IMU_STALE", "CHAIR_STATUS_STALE", "FRAMES_REJECTED"),
+             allowed=("IMU_STALE", "ACCEL_STALE", "CHAIR_STATUS_STALE", "FRAMES_REJECTED"),
              primary="CHAIR_SAFE_STATE", responder=True, max_wrong_sequence=len(INPUT_MESSAGES)),
         Case("responder-restart@10:2", ("JOYSTICK_STALE", "ENCODER_STALE", "CHAIR_STATUS_STALE"),
              True, joy,
              "a 2 s reboot: as above; the daemon has re-armed it with Enable=0 before its "
              "first ChairStatus, so SafeState may not be seen",
-             allowed=("IMU_STALE", "FRAMES_REJECTED", "CHAIR_SAFE_STATE"),
+             allowed=("IMU_STALE", "ACCEL_STALE", "FRAMES_REJECTED", "CHAIR_SAFE_STATE"),
              responder=True, max_wrong_sequence=len(INPUT_MESSAGES)),
         Case("start-deflected", (), True, 0.0,
              "stick held forward from power-up for 3 s: STARTUP_NOT_NEUTRAL (latched from "
@@ -232,12 +253,11 @@ def _e2e_case(
         return Case(name, ("FRAMES_REJECTED", "IMU_STALE"), False, first,
                     "gyro rejected: stale gyro, odometry-only heading, drives on",
                     primary="FRAMES_REJECTED")  # fmt: skip
-    why = {
-        "WheelSpeeds": "rejected: drives on; the motor-mismatch check uses the encoders' "
-        "wheel speeds meanwhile",
-        "ImuAccel": "rejected: drives on; tilt is not judged meanwhile (no accelerometer "
-        "staleness fault exists, see docs/safety.md)",
-    }[message]
+    if message == "ImuAccel":
+        return Case(name, ("FRAMES_REJECTED", "ACCEL_STALE"), False, first,
+                    "accelerometer rejected: tilt unjudged, speed scaled by tilt_reduce_scale, "
+                    "drives on", primary="FRAMES_REJECTED")  # fmt: skip
+    why = "rejected: drives on; the motor and yaw-rate checks use the encoders' wheel speeds"
     return Case(name, ("FRAMES_REJECTED",), False, first, why, primary="FRAMES_REJECTED")
 
 
@@ -527,7 +547,12 @@ def _deadline_rule(c: Case) -> str:
         return "no fault stop at all; driving modes throughout"
     if c.name == "start-deflected":
         return "no motion before the stick is neutral"
-    rule = "controlled stop within its deadline (choice 5)"
+    brakes = any(Fault[code].brakes for code in c.required)
+    rule = (
+        "brake (Enable=0 at once) within the motor controller's brake deadline"
+        if brakes
+        else "controlled stop within its deadline (choice 5)"
+    )
     if c.responder:
         rule += "; at rest within the chair's own brake deadline from the injection"
     return rule
@@ -564,10 +589,12 @@ def render_matrix(verdicts: list[Verdict], cfg: Config) -> str:
         f"Every case drives the default route (Viviani figure-eight, {len(viviani_route())}"
         f" points) with the default configuration on simulated time and injects its fault at"
         f" {INJECT_S:g} s (`wheelassist sim --fault NAME@{INJECT_S:g}`, default durations),"
-        " except `start-deflected` (from power-up) and `tick-fuzz` (a NaN stick value past the"
-        " decoder). Detection time is after the injection; the stop latency is from detection"
-        " (or, for the chair's own brake, from its last valid command) to the chair's true"
-        " standstill, against the deadline of controller-notes.md choice 5. Latching faults"
+        f" except `start-deflected` (from power-up), `tick-fuzz` (a NaN stick value past the"
+        f" decoder) and `motor-mismatch-both` (at {STRAIGHT_S:g} s). Detection time is after"
+        " the injection; the stop latency is from detection (or, for the chair's own brake,"
+        " from its last valid command) to the chair's true standstill, against the deadline of"
+        " controller-notes.md choice 5 (for a fault that brakes, the motor controller's brake"
+        " deadline). Latching faults"
         " clear only after the cause ended and with the stick seen neutral (the simulated"
         " driver lets go when the chair stops answering); degrading ones clear by themselves.",
         "",
@@ -611,8 +638,13 @@ def render_matrix(verdicts: list[Verdict], cfg: Config) -> str:
         " (SIGSTOP, SIGKILL, the systemd watchdog) belongs to the UML/vcan tier.",
         "- `wrong-sequence` never makes an input stale: the receiver takes the frame after a"
         " wrong sequence as its new reference, so every second frame is accepted.",
-        "- An accelerometer that is silent or rejected (`*/ImuAccel`) raises no fault of its"
-        " own: tilt then goes unjudged (see docs/safety.md, open points).",
+        "- An accelerometer that is silent or rejected (`accel-dropout`, `*/ImuAccel`) raises"
+        " ACCEL_STALE: tilt is unjudged meanwhile, so the speed is scaled as for TILT.",
+        "- A fault of the brake kind (YAW_RATE_MISMATCH) stops with Enable = 0 at once: its"
+        " deadline is the motor controller's brake, |v| / brake_decel + 3 tau + one tick.",
+        f"- `motor-mismatch-both` is injected at {STRAIGHT_S:g} s, on the route's straight, so"
+        " that both wheels stalled show a common-mode mismatch (MOTOR_MISMATCH) with no yaw of"
+        " their own.",
         "",
         f"Configuration: tick {cfg.timing.tick_hz:g} Hz, joystick/encoder timeouts"
         f" {cfg.timing.joystick_timeout_ms:g}/{cfg.timing.encoder_timeout_ms:g} ms, chair status"
@@ -624,14 +656,14 @@ def render_matrix(verdicts: list[Verdict], cfg: Config) -> str:
 
 
 def render_faults_md() -> str:
+    """The generated block ``fault-table`` of docs/faults.md (the rest is written by hand)."""
     lines = [
-        "# Fault table",
+        "Generated from `daemon.faults.TABLE` by `tests/test_fault_matrix.py`; do not edit this"
+        " block by hand. Each fault is one bit of `AssistStatus.FaultBits`.",
         "",
-        "Generated from `daemon.faults.TABLE` by `tests/test_fault_matrix.py`; do not edit by"
-        " hand. Each fault is one bit of `AssistStatus.FaultBits`.",
-        "",
-        "- **latching**: a controlled stop (controller-notes.md choice 5); clears only after"
-        " the cause is gone *and* the stick was seen neutral.",
+        "- **latching**: the chair stops, by the controlled stop (controller-notes.md choice 5)"
+        " or, for the faults that brake, by Enable = 0 at once; clears only after the cause is"
+        " gone *and* the stick was seen neutral.",
         "- **degrading**: the chair drives on in a reduced mode; clears by itself.",
         "",
         "| bit | code | kind | meaning | response | injected by |",
@@ -643,8 +675,19 @@ def render_faults_md() -> str:
             f"| {info.bit} | `{fault.name}` | {info.kind.value} | {info.meaning} |"
             f" {info.response} | {injected} |"
         )
-    lines += ["", "The fault-injection matrix that exercises these rows: docs/fault-matrix.md.", ""]
+    lines += ["", "Fault-injection cases that map to no row:", ""]
+    lines += [f"- `{name}`: {why}." for name, why in UNMAPPED_INJECTIONS.items()]
+    lines += ["", "The fault-injection matrix that exercises these rows: docs/fault-matrix.md."]
     return "\n".join(lines)
+
+
+def read_block(path: Path, name: str) -> str:
+    """The content of the generated block ``name`` (as :func:`write_block` wrote it)."""
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    _, found, rest = path.read_text().partition(begin)
+    text, found_end, _ = rest.partition(end)
+    assert found and found_end, f"{path} lacks the {name} block"
+    return text.removeprefix("\n").removesuffix("\n")
 
 
 # ---------------------------------------------------------------------- the safety case
@@ -677,11 +720,13 @@ HAZARDS = (
     ),
     Hazard(
         "failure to stop",
-        "every latching fault starts the one controlled stop (choice 5), timed against its "
+        "every latching fault starts the one controlled stop (choice 5), or for a wheel not "
+        "following (YAW_RATE_MISMATCH) the brake, Enable = 0 at once, each timed against its "
         "deadline; independently, the motor controller brakes on 100 ms without a valid "
         "WheelCommand, so a silent, hung or dead daemon still stops the chair",
         "`limits.stop_decel_mps2` 1.0, `limits.max_linear_jerk_mps3` 5.0, deadline "
-        "|v|/decel + decel/jerk + 3 tau + 1 tick; responder 100 ms + |v|/1.5 + 3 tau",
+        "|v|/decel + decel/jerk + 3 tau + 1 tick; brake |v|/1.5 + 3 tau + 1 tick; responder "
+        "100 ms + |v|/1.5 + 3 tau",
         (
             "test_fault_matrix.py::test_fault_case",
             "test_safety_properties.py::test_stop_from_any_steady_motion_meets_the_deadline",
@@ -705,14 +750,34 @@ HAZARDS = (
     ),
     Hazard(
         "tip-over",
-        "lateral acceleration |v omega| bounded by slowing along the same arc; tilt beyond "
-        "8 deg halves the speed, beyond 15 deg a latching stop",
-        "`limits.max_lateral_accel_mps2` 1.0; `monitor.tilt_reduce_deg` 8, `tilt_stop_deg` 15",
+        "lateral acceleration |v omega| bounded by slowing along the same arc; tilt (the "
+        "chair's own acceleration removed) beyond 8 deg halves the speed, beyond 15 deg a "
+        "latching stop; an accelerometer stale or silent since start-up (ACCEL_STALE) halves "
+        "the speed as a tilt would",
+        "`limits.max_lateral_accel_mps2` 1.0; `monitor.tilt_reduce_deg` 8, `tilt_stop_deg` 15, "
+        "`tilt_reduce_scale` 0.5; `timing.imu_timeout_ms` 100",
         (
             "test_safety.py::test_lateral_acceleration_slows_down_along_the_same_arc",
+            "test_monitor_tilt.py::test_hard_braking_in_a_bend_on_level_ground_is_not_a_tilt",
+            "test_monitor_tilt.py::test_a_slope_is_a_tilt_at_standstill_and_on_the_move",
             "test_fault_matrix.py::test_fault_case",
         ),
         "- (stability is ISO 7176-1 and -2, tested on the real chair)",
+    ),
+    Hazard(
+        "uncommanded yaw (a wheel not following)",
+        "the yaw rate of the measured wheel speeds against the one of the commanded speeds "
+        "through the motor model (first-order lag and torque limit); beyond the threshold for "
+        "the window: YAW_RATE_MISMATCH, Enable = 0 at once (both wheels braked together), "
+        "latched until both wheels stand still; the gyro cannot raise it alone",
+        "`monitor.yaw_mismatch_radps` 0.2 for `yaw_mismatch_ms` 50; "
+        "`monitor.motor_max_wheel_accel_radps2` 15",
+        (
+            "test_monitor_yaw.py::test_a_stalled_wheel_at_top_speed_is_braked_inside_the_envelope",
+            "test_monitor_yaw.py::test_a_gyro_fault_alone_never_brakes_the_chair",
+            "test_fault_matrix.py::test_fault_case",
+        ),
+        "single-fault safety",
     ),
     Hazard(
         "loss of control on a slope",
@@ -729,8 +794,8 @@ HAZARDS = (
     Hazard(
         "stale data",
         "each input has a timeout (latching for the stick, the encoders and the chair status, "
-        "degrading for the IMU); a timestamp further in the future than the timeout is stale "
-        "too (a clock that went backwards)",
+        "degrading for the gyro and the accelerometer); a timestamp further in the future "
+        "than the timeout is stale too (a clock that went backwards)",
         "`timing.joystick_timeout_ms` 100, `encoder_timeout_ms` 100, "
         "`chair_status_timeout_ms` 300, `imu_timeout_ms` 100",
         (
@@ -848,16 +913,33 @@ def _evidence(h: Hazard, verdicts: list[Verdict]) -> str:
             f" {top:.2f} m/s; true yaw rate "
             + _beyond(verdicts, "max_yaw_rate_radps", lim.max_yaw_rate_radps, "rad/s")
         )
+    if h.name.startswith("uncommanded yaw"):
+        vs = _cases(verdicts, "motor-mismatch")
+        yaw = max(v.outcome.summary["max_yaw_rate_radps"] for v in vs)
+        lat = max(v.outcome.summary["max_lateral_accel_mps2"] for v in vs)
+        det = max(min(v.detected.values()) for v in vs if v.detected)
+        return (
+            f"{_passing(vs)}; a stalled wheel braked {det * 1e3:.0f} ms after the stall; true "
+            f"yaw rate at most {yaw:.2f} rad/s (bound {lim.max_yaw_rate_radps:g}), lateral "
+            f"acceleration at most {lat:.2f} m/s^2 (bound {lim.max_lateral_accel_mps2:g})"
+        )
     if h.name == "tip-over":
         lat = _beyond(verdicts, "max_lateral_accel_mps2", lim.max_lateral_accel_mps2, "m/s^2")
-        tilt = _passing(_cases(verdicts, "tilt", "tilt-severe"))
+        tilt = _passing(_cases(verdicts, "tilt", "tilt-severe", "accel-dropout"))
         return f"true lateral acceleration {lat}; tilt: {tilt}"
     if h.name == "loss of control on a slope":
         return _passing(
             _cases(verdicts, "tilt", "imu-dropout", "imu-stuck", "imu-saturated", "gyro-bias-step")
         )
     if h.name == "stale data":
-        vs = _cases(verdicts, "joystick-dropout", "encoder-dropout", "chair-status-dropout")
+        vs = _cases(
+            verdicts,
+            "joystick-dropout",
+            "encoder-dropout",
+            "chair-status-dropout",
+            "imu-dropout",
+            "accel-dropout",
+        )
         det = max(min(v.detected.values()) for v in vs if v.detected)
         return f"{_passing(vs)}; slowest detection {det * 1e3:.0f} ms after the injection"
     if h.name == "corrupted data":
@@ -964,6 +1046,33 @@ def test_every_row_of_the_fault_table_is_detected_somewhere(matrix: dict[str, Ve
     assert {f.name for f in Fault} <= seen, sorted({f.name for f in Fault} - seen)
 
 
+def _cases_named(injection: str) -> list[str]:
+    """The matrix cases an ``injected_by`` name stands for, at the default duration (a variant
+    with another duration may show less: ``responder-restart@10:2``): ``kind:Message`` is that
+    case, a bare name every case of that kind (all messages)."""
+    kind, _, message = injection.partition(":")
+    out = []
+    for c in CASES:
+        base, _, when = c.name.partition("@")
+        if ":" in when:
+            continue
+        name, _, msg = base.partition("/")
+        if name == kind and (not message or msg == message):
+            out.append(c.name)
+    return out
+
+
+def test_each_row_is_raised_by_every_case_it_names(matrix: dict[str, Verdict]) -> None:
+    """``injected_by`` is exact: each case it names raises the row in the matrix."""
+    wrong = []
+    for fault, info in TABLE.items():
+        for injection in info.injected_by:
+            cases = _cases_named(injection)
+            assert cases, (fault.name, injection)
+            wrong += [(fault.name, c) for c in cases if fault.name not in matrix[c].detected]
+    assert wrong == []
+
+
 def test_degrading_and_latching_expectations_follow_the_table() -> None:
     for c in CASES:
         if c.primary is None or c.name == "start-deflected":
@@ -976,9 +1085,9 @@ def test_faults_md_is_generated_from_the_table() -> None:
     text = render_faults_md()
     for fault, info in TABLE.items():
         assert f"| {info.bit} | `{fault.name}` | {info.kind.value} |" in text
-    if not FAULTS_MD.exists() or FAULTS_MD.read_text() != text:
-        FAULTS_MD.write_text(text)
-    assert FAULTS_MD.read_text() == text
+    if read_block(FAULTS_MD, "fault-table") != text:
+        write_block(FAULTS_MD, "fault-table", text)
+    assert read_block(FAULTS_MD, "fault-table") == text
 
 
 def test_the_safety_case_names_tests_that_exist() -> None:
@@ -993,7 +1102,7 @@ if __name__ == "__main__":
     results = run_matrix(CASES)
     MATRIX_MD.write_text(render_matrix(results, load_config()))
     write_block(SAFETY_MD, "hazards", render_hazards(results))
-    FAULTS_MD.write_text(render_faults_md())
+    write_block(FAULTS_MD, "fault-table", render_faults_md())
     for v in results:
         print(("ok  " if v.ok else "FAIL"), v.case.name, "; ".join(v.problems))
     sys.exit(0 if all(v.ok for v in results) else 1)

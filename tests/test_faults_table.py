@@ -1,4 +1,15 @@
-from daemon.faults import DEGRADING, LATCHING, TABLE, Fault, Kind, bits, from_bits
+from daemon.faults import (
+    BRAKING,
+    DEGRADING,
+    LATCHING,
+    TABLE,
+    UNMAPPED_INJECTIONS,
+    Fault,
+    Kind,
+    Stop,
+    bits,
+    from_bits,
+)
 
 
 def test_every_fault_has_a_row_whose_bit_matches() -> None:
@@ -22,3 +33,29 @@ def test_bits_round_trip() -> None:
     value = bits(active)
     assert value == (1 << 1) | (1 << 22) | (1 << 11)
     assert from_bits(value) == active
+
+
+def test_injected_by_names_cases_that_exist_and_every_case_has_a_row() -> None:
+    from daemon.faultinject import CATALOGUE, INPUT_MESSAGES
+
+    matrix_only = {"start-deflected", "tick-fuzz"}  # built by tests/test_fault_matrix.py
+    named: set[str] = set()
+    for fault, info in TABLE.items():
+        for injection in info.injected_by:
+            kind, _, message = injection.partition(":")
+            assert kind in CATALOGUE or kind in matrix_only, (fault.name, injection)
+            if message:
+                assert CATALOGUE[kind].takes_message and message in INPUT_MESSAGES, injection
+            named.add(kind)
+    for kind in CATALOGUE:
+        assert (kind in named) != (kind in UNMAPPED_INJECTIONS), kind
+
+
+def test_only_latching_faults_have_a_stop_and_the_new_bits_fit_their_groups() -> None:
+    for fault, info in TABLE.items():
+        if info.kind is Kind.DEGRADING:
+            assert info.stop is Stop.CONTROLLED, f"{fault.name}: a degrading fault never stops"
+    assert {Fault.YAW_RATE_MISMATCH} == BRAKING
+    # Latching bits 0-15, degrading bits 16-31 (docs/faults.md).
+    assert all(f < 16 for f in LATCHING) and all(16 <= f < 32 for f in DEGRADING)
+    assert Fault.ACCEL_STALE in DEGRADING
