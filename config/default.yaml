@@ -16,10 +16,10 @@ controller:
   # The paper's parameters (daemon.controller.ControllerParams),
   # shown with the default preset's values; uncomment to override:
   # R_v: 0.133  # virtual wheel radius R_v; [0.01, 1] m
-  # mu_r: 0.1  # scaler of the minimum incircle radius R_v/mu_r; [0.001, 1]
+  # mu_r: 0.05  # scaler of the minimum incircle radius R_v/mu_r; [0.001, 1]
   # sigma: 0.38  # critical velocity ratio, v_c = v_m (1 - sigma); [0, 1]
   # T: 2.0  # speed scale of lambda_s's decay above v_c; [0.01, 100] m/s
-  # lambda_t: 1.1  # divisor of lambda_s in delta = lambda_s/lambda_t; [0.5, 1000]
+  # lambda_t: 1.05  # divisor of lambda_s in delta = lambda_s/lambda_t; [0.5, 1000]
   # v_m: 1.666667  # maximum velocity allowance v_m; [0.1, 10] m/s
   # n: 2.0  # reliance on the controller (1 = user alone); [1, 25.5]
   # v_max_mps: 1.666667  # user-only forward speed at Forward = +1 (WHILL: 6 km/h); [0.1, 4] m/s
@@ -87,6 +87,9 @@ timing:
 monitor:
   motor_mismatch_radps: 2.0  # measured wheel speed further than this from the command counts as not following; [0.2, 20] rad/s
   motor_mismatch_ms: 500.0  # how long a wheel may not follow before a fault; [50, 5000] ms
+  yaw_mismatch_radps: 0.2  # chair yaw rate from the measured wheel speeds further than this from the yaw rate of the expected wheel speeds (command through the motor model): uncommanded yaw; [0.05, 1.5] rad/s
+  motor_max_wheel_accel_radps2: 15.0  # the motors' torque limit as a wheel angular acceleration (WHILL Model C: 15, 2.0 m/s^2 at the rim): the yaw-rate check's motor model follows no faster, and the tilt compensation takes the estimated speed to change no faster; [1, 200] rad/s^2
+  yaw_mismatch_ms: 50.0  # how long the yaw-rate gap must last before YAW_RATE_MISMATCH brakes the chair; [0, 500] ms
   low_battery_percent: 15.0  # battery at or below this: low-battery profile; [0, 100] %
   tilt_reduce_deg: 8.0  # tilt beyond this: reduced speed (degrading); [1, 45] deg
   tilt_stop_deg: 15.0  # tilt beyond this: latching stop; [2, 60] deg

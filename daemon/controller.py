@@ -1,6 +1,7 @@
 """The geometric assistive controller (Tafrishi et al., ICRA 2022) and the layer that drives it.
 
-Two layers, both pure (no clock, no I/O, no module-level mutable state):
+Two layers, both pure (no clock, no I/O, no module-level mutable state; the two memos of
+``with_reliance`` and ``without_heading_hold`` only reuse results of pure functions):
 
 1. **The paper's control law**, one function per equation, under the names other tools call:
    ``incircle_radius`` (EQ:HeightQCO), ``projection_angle`` (Eq:Finalcapparameters with
@@ -42,11 +43,16 @@ n = 2 (the paper gives no n).
 delta = u_vu / 25, so the controller's command is about 4 % of the user's and blending with
 n > 1 mostly just scales the chair down by 1/n (choice 2). DEFAULT therefore chooses:
 
-- lambda_t = 1 + mu_r = 1.1: at phi = 0 and below v_c, u_v_c = u_vu (1 + mu_r) / lambda_t = u_vu
+- lambda_t = 1 + mu_r = 1.05: at phi = 0 and below v_c, u_v_c = u_vu (1 + mu_r) / lambda_t = u_vu
   exactly, so the blend does not slow straight driving; the controller's share then shapes the
-  turn (its yaw rate is of the same size as the user's: at a full 45 degree stick, u_omega_u =
-  1.06 rad/s and u_omega_c = 0.98 rad/s) and governs top speed (below).
-- mu_r = 0.1 (as PAPER; the curvature argument above does not depend on lambda_t).
+  turn (at a full 45 degree stick, u_omega_u = 1.06 rad/s and u_omega_c = 0.52 rad/s, so the
+  blend softens the user's turn rate at speed) and governs top speed (below).
+- mu_r = 0.05, chosen on the simulated routes (docs/evaluation.md: tuned on seeds 0-2, checked
+  on held-out seeds and with two driver models): half PAPER's, so the minimum incircle radius
+  R_v/mu_r is 2.66 m and the controller's tightest path curvature 0.84 1/m (a 1.19 m radius)
+  instead of 1.61 1/m. With mu_r = 0.1 the controller turned harder than the user-only mapping
+  at speed and the simulated driver weaved (path error +28 % against no assistance); with 0.05
+  it is -15 % on held-out seeds.
 - v_m = the forward speed limit of the stick mapping (6 km/h = 1.667 m/s), so v_c =
   v_m (1 - sigma) = 1.03 m/s, and above v_c the exponential of Eq:Thedeltafunction acts as a
   soft governor: with n = 2 and the stick full forward the blended speed settles where
@@ -55,7 +61,6 @@ n > 1 mostly just scales the chair down by 1/n (choice 2). DEFAULT therefore cho
 - n = 2: an equal share, far from the upper end the paper's last remark warns about (large n
   removes the user's authority).
 
-A later evaluation on the simulated routes may refine these numbers.
 
 Controller-layer choices (beyond the notes)
 -------------------------------------------
@@ -88,6 +93,7 @@ Controller-layer choices (beyond the notes)
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, overload
@@ -138,7 +144,7 @@ class ControllerParams:
 
     R_v: float = param(0.133, unit="m", lo=0.01, hi=1.0, doc="virtual wheel radius R_v")
     mu_r: float = param(
-        0.1, unit="1", lo=0.001, hi=1.0, doc="scaler of the minimum incircle radius R_v/mu_r"
+        0.05, unit="1", lo=0.001, hi=1.0, doc="scaler of the minimum incircle radius R_v/mu_r"
     )
     sigma: float = param(
         0.38, unit="1", lo=0.0, hi=1.0, doc="critical velocity ratio, v_c = v_m (1 - sigma)"
@@ -147,7 +153,7 @@ class ControllerParams:
         2.0, unit="m/s", lo=0.01, hi=100.0, doc="speed scale of lambda_s's decay above v_c"
     )
     lambda_t: float = param(
-        1.1, unit="1", lo=0.5, hi=1000.0, doc="divisor of lambda_s in delta = lambda_s/lambda_t"
+        1.05, unit="1", lo=0.5, hi=1000.0, doc="divisor of lambda_s in delta = lambda_s/lambda_t"
     )
     v_m: float = param(6.0 / 3.6, unit="m/s", lo=0.1, hi=10.0, doc="maximum velocity allowance v_m")
     n: float = param(
@@ -170,6 +176,26 @@ DEFAULT = ControllerParams()
 """SI-meaningful assistance for a WHILL-class chair (reasoning in the module docstring)."""
 
 PRESETS: dict[str, ControllerParams] = {"paper": PAPER, "default": DEFAULT}
+
+
+def with_reliance(params: ControllerParams, n: float) -> ControllerParams:
+    """``params`` with the reliance ``n`` (a live reload changes only n).
+
+    The same value as ``dataclasses.replace(params, n=n)``, validated by ``__post_init__`` as
+    that is, but built once per (params, n) and then reused: the tick asks for it a hundred
+    times a second, and validating the same seven numbers each time was a tenth of a tick.
+    ValueError for an n outside its declared range, as ``replace`` raises.
+    """
+    if n == params.n:
+        return params
+    return _with_reliance(params, n)
+
+
+@functools.lru_cache(maxsize=16)
+def _with_reliance(params: ControllerParams, n: float) -> ControllerParams:
+    # A memo of a pure function of immutable values (n steps by 0.1 on the bus): it holds no
+    # state any result depends on.
+    return dataclasses.replace(params, n=n)
 
 
 # --------------------------------------------------------------------------------------------
@@ -398,6 +424,15 @@ class ControllerConfig:
 
 DEFAULT_CONFIG = ControllerConfig()
 PAPER_CONFIG = ControllerConfig(heading_hold=False, zeta_linear_zone_rad=0.0)
+
+
+@functools.lru_cache(maxsize=16)
+def without_heading_hold(cfg: ControllerConfig) -> ControllerConfig:
+    """``dataclasses.replace(cfg, heading_hold=False)`` (validated), built once per ``cfg``:
+    the tick's configuration while the gyro is not trusted."""
+    return cfg if not cfg.heading_hold else dataclasses.replace(cfg, heading_hold=False)
+
+
 CONFIGS: dict[str, ControllerConfig] = {"paper": PAPER_CONFIG, "default": DEFAULT_CONFIG}
 
 
@@ -491,18 +526,18 @@ def spin_weight(phi: float, cfg: ControllerConfig) -> float:
 def _stopped(
     state: ControllerState, *, fault: bool, reason: str = "", user: Command = STOP
 ) -> ControllerOutput:
-    return ControllerOutput(
-        command=STOP,
-        state=ControllerState(psi_ref_rad=None, last_valid=state.last_valid),
-        user=user,
-        assist=STOP,
-        neutral=not fault,
-        fault=fault,
-        phi_rad=0.0,
-        dpsi_rad=0.0,
-        n_eff=1.0,
-        holding=False,
-        fault_reason=reason,
+    return ControllerOutput(  # positional, in field order (tests/test_perf_fields.py)
+        STOP,  # command
+        ControllerState(None, state.last_valid),  # state
+        user,  # user
+        STOP,  # assist
+        not fault,  # neutral
+        fault,  # fault
+        0.0,  # phi_rad
+        0.0,  # dpsi_rad
+        1.0,  # n_eff
+        False,  # holding
+        reason,  # fault_reason
     )
 
 
@@ -525,11 +560,19 @@ def controller_step(
     ``fault=True`` and the STOP target; a stick inside the radial deadband gives
     ``neutral=True`` and the STOP target. See the module docstring for the choices.
     """
-    inputs = {"forward": forward, "side": side, "speed_mps": speed_mps, "yaw_rad": yaw_rad}
-    bad = [name for name, value in inputs.items() if not math.isfinite(value)]
-    if state.psi_ref_rad is not None and not math.isfinite(state.psi_ref_rad):
-        bad.append("state.psi_ref_rad")
-    if bad:
+    isfinite = math.isfinite
+    psi_ref = state.psi_ref_rad
+    if not (
+        isfinite(forward)
+        and isfinite(side)
+        and isfinite(speed_mps)
+        and isfinite(yaw_rad)
+        and (psi_ref is None or isfinite(psi_ref))
+    ):
+        inputs = {"forward": forward, "side": side, "speed_mps": speed_mps, "yaw_rad": yaw_rad}
+        bad = [name for name, value in inputs.items() if not isfinite(value)]
+        if psi_ref is not None and not isfinite(psi_ref):
+            bad.append("state.psi_ref_rad")
         return _stopped(state, fault=True, reason="non-finite input: " + ", ".join(bad))
     try:
         return _step(forward, side, speed_mps, yaw_rad, state, params, cfg, assist)
@@ -555,17 +598,17 @@ def _step(
     user = user_only_command(f, s, cfg)
     phi = stick_angle_rad(f, s)
     if not assist:
-        return ControllerOutput(
-            command=user,
-            state=ControllerState(psi_ref_rad=None, last_valid=user),
-            user=user,
-            assist=STOP,
-            neutral=False,
-            fault=False,
-            phi_rad=phi,
-            dpsi_rad=phi,
-            n_eff=1.0,
-            holding=False,
+        return ControllerOutput(  # positional, in field order (tests/test_perf_fields.py)
+            user,  # command
+            ControllerState(None, user),  # state
+            user,  # user
+            STOP,  # assist
+            False,  # neutral
+            False,  # fault
+            phi,  # phi_rad
+            phi,  # dpsi_rad
+            1.0,  # n_eff
+            False,  # holding
         )
 
     # Heading reference (choice 1): psi_ref = psi + phi, so dpsi = phi, unless heading hold
@@ -588,15 +631,15 @@ def _step(
     command = blend(user, assist_cmd, n_eff)
     if not command.is_finite():
         return _stopped(state, fault=True, reason="non-finite command", user=user)
-    return ControllerOutput(
-        command=command,
-        state=ControllerState(psi_ref_rad=psi_ref, last_valid=command),
-        user=user,
-        assist=assist_cmd,
-        neutral=False,
-        fault=False,
-        phi_rad=phi,
-        dpsi_rad=dpsi,
-        n_eff=n_eff,
-        holding=psi_ref is not None,
+    return ControllerOutput(  # positional, in field order (tests/test_perf_fields.py)
+        command,  # command
+        ControllerState(psi_ref, command),  # state
+        user,  # user
+        assist_cmd,  # assist
+        False,  # neutral
+        False,  # fault
+        phi,  # phi_rad
+        dpsi,  # dpsi_rad
+        n_eff,  # n_eff
+        psi_ref is not None,  # holding
     )

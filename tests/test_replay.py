@@ -174,8 +174,11 @@ def test_a_changed_controller_parameter_fails_at_the_first_deflection(
         d.computed_values["LeftWheelSpeed"],
         d.computed_values["RightWheelSpeed"],
     )
-    # The status frames carry nothing that depends on mu_r.
-    assert set(res.differing) == {"WheelCommand"}
+    # The commands differ first. Later the replayed daemon judges the logged wheels against its
+    # own, different commands, so its motor monitors may see a wheel "not following" and the
+    # status frames and fault LogEvents then differ too (any threshold trips in a long what-if).
+    assert "WheelCommand" in res.differing
+    assert set(res.differing) <= {"WheelCommand", "AssistStatus", "LogEvent"}
     assert f"frame {d.frame_index}" in d.describe() and "LeftWheelSpeed" in d.describe()
 
 
