@@ -16,7 +16,10 @@ sooner than within one period: frames are read by their own thread
 
 A tick later than half a period is counted as missed; when the loop fell behind by whole
 periods, those deadlines are skipped rather than run in a burst (a burst of stale ticks would
-only send stale commands).
+only send stale commands). A skip does not hide the stall: ``TickTiming.behind_us`` counts from
+the first deadline that went unserved, not from the one the tick was moved to, so a loop that
+stalled for 300 ms reports 300 ms (``late_us``, measured from the tick's own deadline, stays
+under one period after a skip and is the jitter figure).
 """
 
 from __future__ import annotations
@@ -40,10 +43,19 @@ class TickTiming:
     index: int
     scheduled_us: int
     started_us: int
+    due_us: int  # the earliest deadline not served before this tick (== scheduled_us unless
+    # deadlines were skipped)
+    skipped: int = 0  # deadlines skipped right before this tick
 
     @property
     def late_us(self) -> int:
+        """Lateness against this tick's own deadline (jitter; under one period after a skip)."""
         return self.started_us - self.scheduled_us
+
+    @property
+    def behind_us(self) -> int:
+        """How long the loop has owed a tick: lateness against the first unserved deadline."""
+        return self.started_us - self.due_us
 
 
 class Ticker:
@@ -64,6 +76,8 @@ class Ticker:
         if self._start_us is None:
             self._start_us = now
         deadline = self._start_us + self._index * self.period_us
+        due = deadline
+        behind = 0
         if now - deadline >= self.period_us:
             behind = (now - deadline) // self.period_us
             self.skipped += behind
@@ -74,10 +88,9 @@ class Ticker:
         if remaining_us > 0:
             time.sleep(remaining_us / 1e6)
         started = self._clock()
-        timing = TickTiming(self._index, deadline, started)
-        late = timing.late_us
-        self.max_late_us = max(self.max_late_us, late)
-        if late > self.period_us // 2:
+        timing = TickTiming(self._index, deadline, started, due, behind)
+        self.max_late_us = max(self.max_late_us, timing.behind_us)
+        if timing.late_us > self.period_us // 2:
             self.missed += 1
         self._index += 1
         return timing

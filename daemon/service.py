@@ -82,7 +82,9 @@ class ServiceStats:
     bus_errors: int = 0
     reopens: int = 0
     reloads: int = 0
-    max_late_us: int = 0
+    max_late_us: int = 0  # worst ``TickTiming.behind_us``: a stall shows in full, skips or not
+    missed_ticks: int = 0  # ticks that started more than half a period late
+    skipped_ticks: int = 0  # deadlines skipped because the loop fell behind by whole periods
 
 
 class Service:
@@ -241,8 +243,21 @@ class Service:
             # and every frame the reader had queued by then is decided on in this tick.
             self._ingest()
             now = self.clock_us()
-            self.stats.max_late_us = max(self.stats.max_late_us, timing.late_us)
-            if timing.late_us > late_limit_us:
+            stats = self.stats
+            behind_us = timing.behind_us
+            stats.max_late_us = max(stats.max_late_us, behind_us)
+            stats.missed_ticks = ticker.missed
+            stats.skipped_ticks = ticker.skipped
+            if timing.skipped:
+                self._faultlog.log(
+                    logging.WARNING,
+                    "tick:stall",
+                    f"control loop stalled {behind_us / 1000:.1f} ms: {timing.skipped} ticks "
+                    f"skipped ({ticker.skipped} in all)",
+                )
+            # Against the first unserved deadline: after a skip ``late_us`` is under one period,
+            # so judging it would let a loop that stalls for seconds keep feeding the watchdog.
+            if behind_us > late_limit_us:
                 self._late_since_us = now
             shutting = self._shutdown.is_set()
             if self._bus_fault and self._frame_since_error and self._sender is not None:
@@ -262,7 +277,7 @@ class Service:
                 )
             for f in out.cleared:
                 log.info("fault cleared: %s", f.name)
-            self._supervise(now, out.mode.name, out.fault_bits, timing.late_us)
+            self._supervise(now, out.mode.name, out.fault_bits)
             if shutting and out.shutdown_done:
                 return
 
@@ -289,7 +304,7 @@ class Service:
             self._on_bus_error(err)
             break
 
-    def _supervise(self, now: int, mode: str, fault_bits: int, late_us: int) -> None:
+    def _supervise(self, now: int, mode: str, fault_bits: int) -> None:
         st = self.core.state
         if not self._ready_sent and st.joystick is not None and st.chair_t_us is not None:
             self._ready_sent = True
@@ -388,8 +403,12 @@ class Service:
                 self.recorder.close()
             self.notifier.close()
         log.info(
-            "stopped: %d ticks, %d commands sent, %d failed, rejected %s",
+            "stopped: %d ticks (%d late, %d skipped, worst %.1f ms behind), %d commands sent, "
+            "%d failed, rejected %s",
             self.stats.ticks,
+            self.stats.missed_ticks,
+            self.stats.skipped_ticks,
+            self.stats.max_late_us / 1000,
             self.stats.commands_sent,
             self.stats.commands_failed,
             {str(k): v for k, v in self.core.receiver.stats.rejected.items() if v},

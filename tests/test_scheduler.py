@@ -65,7 +65,8 @@ def test_late_tick_counted_and_backlog_skipped(fake: FakeTime) -> None:
     assert [i for i, _ in res] == [0, 1, 2, 5, 6, 7], "the ticks missed in the stall are skipped"
     assert t.skipped == 2
     assert t.missed == 1, "the tick right after the stall started 6 ms late: > half a period"
-    assert t.max_late_us == 6_000
+    assert t.max_late_us == 26_000, "owed tick 3 since its deadline 26 ms before the run"
+    assert [t2 for t2 in res if t2[0] == 5] == [(5, 6_000)], "its own deadline: 6 ms late"
 
 
 def test_bad_period() -> None:

@@ -325,3 +325,71 @@ def test_a_frame_is_never_stamped_before_the_previous_tick() -> None:
     ]
     assert service.stats.bus_errors == 1 and service._bus_fault
     daemon_bus.shutdown()
+
+
+class _PingLog(Notifier):
+    """Keeps the monotonic time of every WATCHDOG=1 the service sends."""
+
+    def __init__(self) -> None:
+        super().__init__("")
+        self.pings_us: list[int] = []
+
+    def watchdog(self) -> bool:
+        self.pings_us.append(time.monotonic_ns() // 1000)
+        return True
+
+
+def test_a_stalled_loop_stops_feeding_the_watchdog_and_is_counted(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A stall longer than ``timing.watchdog_late_ms`` withholds WATCHDOG=1 although the ticker
+    skips the missed deadlines (after a skip a tick is under one period late against its own
+    deadline: judged on that, a loop stalling for seconds kept feeding the watchdog), and
+    ServiceStats show the stall in full. The stall is injected, so the bounds hold on a busy
+    machine too: load only lengthens it."""
+    monkeypatch.setenv("WATCHDOG_USEC", "100000")
+    monkeypatch.delenv("WATCHDOG_PID", raising=False)
+    cfg = load_config(
+        None, ["bus.interface=virtual", "recording.enabled=false", "timing.watchdog_late_ms=250"]
+    )
+    daemon_bus, chair_bus = _buses()
+    pings = _PingLog()
+    service = Service(cfg, bus=daemon_bus, notifier=pings)
+    stall_s = 0.4
+    stalled_at_us: list[int] = []
+    run_tick = service.core.run_tick
+
+    def stalling_run_tick(now: int, **kw: Any) -> Any:
+        if service.stats.ticks == 50:
+            stalled_at_us.append(time.monotonic_ns() // 1000)
+            time.sleep(stall_s)  # the loop thread blocked, as by a page-in or a stuck syscall
+        return run_tick(now, **kw)
+
+    monkeypatch.setattr(service.core, "run_tick", stalling_run_tick)
+
+    async def go() -> int:
+        async def stop_later() -> None:
+            while service.stats.ticks < 150:
+                await asyncio.sleep(0.05)
+            service.request_shutdown()
+
+        stopper = asyncio.create_task(stop_later())
+        rc = await asyncio.wait_for(service.run(), timeout=30)
+        await stopper
+        return rc
+
+    try:
+        assert asyncio.run(go()) == 0
+    finally:
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    assert len(stalled_at_us) == 1
+    stats = service.stats
+    period_us = 10_000
+    assert stats.max_late_us >= stall_s * 1e6 - period_us, stats
+    assert stats.skipped_ticks >= round(stall_s * 1e6 / period_us) - 2, stats
+    end_us = stalled_at_us[0] + round(stall_s * 1e6)
+    before = [t for t in pings.pings_us if t < stalled_at_us[0]]
+    after = [t for t in pings.pings_us if t > end_us]
+    assert before, "the watchdog was fed while the loop was on time"
+    assert not after, "fed again within 5 s of a 400 ms stall"
