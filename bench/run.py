@@ -22,7 +22,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from bench import codecbench, kfilter, replaybench
+from bench import codecbench, kfilter, pacedbench, replaybench
 from bench.stats import ratio, ratio_of
 
 IMPLS = ("wheelassist", "baseline")
@@ -167,6 +167,16 @@ def run(quick: bool, out_path: Path, log: Callable[[str], None] = print) -> dict
     out["replay_mismatches.baseline"] = bl.mismatches
     out["replay_core_frames_per_s.wheelassist"] = core.frames_per_s
     out["replay_core_mismatches.wheelassist"] = core.mismatches
+
+    log("paced: one tick per period against back to back (CPU time)")
+    out.update(
+        pacedbench.run(
+            paths,
+            hot_ticks=1600 if quick else 20_000,
+            paced_ticks=100 if quick else 1000,
+            cold_runs=50 if quick else 300,
+        )
+    )
 
     at_100, at_500, warmup = _segments(quick)
     runs: dict[tuple[str, int], Any] = {

@@ -111,6 +111,9 @@ def test_what_holds_on_any_machine(results: dict[str, Any]) -> None:
         assert results[f"input_age_ms.{impl}"]["p50"] > 0.0
         # The foreign flood was really sent (at least half of the asked rate, however busy).
         assert results[f"flood_fps_achieved.flood_4000.{impl}"] > 2000
+        for mode in ("hot", "paced_100hz"):
+            assert results[f"tick_cpu_us.{mode}.{impl}"]["p50"] > 0.0, "ticks were timed"
+    assert results["machine.cold_factor_100hz"] > 0.0
     assert results["kernel_filters.result"] == "pass" or str(
         results["kernel_filters.result"]
     ).startswith("skipped")
