@@ -95,6 +95,7 @@ monitor:
   tilt_stop_deg: 15.0  # tilt beyond this: latching stop; [2, 60] deg
   tilt_reduce_scale: 0.5  # speed scale applied while tilted beyond tilt_reduce_deg; [0.1, 1]
   imu_stuck_ms: 1000.0  # gyro bit-identical this long while the wheels turn: IMU stuck; [100, 10000] ms
+  accel_stuck_ms: 500.0  # accelerometer bit-identical on all three axes this long while its frames keep coming, parked or moving: ACCEL_STUCK (tilt unjudged, reduced speed); [100, 10000] ms
   imu_saturation_radps: 30.0  # |gyro| at or above this: saturated; [1, 32.767] rad/s
   imu_disagree_radps: 0.35  # gyro vs odometry yaw rate gap for disagreement; [0.05, 5] rad/s
   imu_disagree_ms: 500.0  # how long the gap must last; [50, 10000] ms

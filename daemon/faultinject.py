@@ -220,6 +220,12 @@ CATALOGUE: dict[str, FaultKind] = {
         "the IMU repeats one reading",
         4.0,
     ),
+    "accel-stuck": _model(
+        lambda s, t: s.model.set_imu_fault(ImuFault.ACCEL_STUCK, t),
+        lambda s, t: s.model.set_imu_fault(ImuFault.NONE, t),
+        "the accelerometer alone repeats one reading (the gyro reads on)",
+        4.0,
+    ),
     "imu-saturated": _model(
         lambda s, t: s.model.set_imu_fault(ImuFault.SATURATED, t),
         lambda s, t: s.model.set_imu_fault(ImuFault.NONE, t),

@@ -69,6 +69,7 @@ class Fault(enum.IntEnum):
     LOW_BATTERY = 21
     TILT = 22
     ACCEL_STALE = 23
+    ACCEL_STUCK = 24
 
     @property
     def mask(self) -> int:
@@ -207,7 +208,7 @@ TABLE: dict[Fault, FaultInfo] = {
     Fault.IMU_STALE: FaultInfo(
         16,
         Kind.DEGRADING,
-        "no valid ImuGyro for timing.imu_timeout_ms",
+        "no valid ImuGyro for timing.imu_timeout_ms (or none since start-up)",
         "odometry-only heading, heading hold off",
         ("imu-dropout", *(f"{c}:ImuGyro" for c in _E2E_STALE)),
     ),
@@ -259,6 +260,15 @@ TABLE: dict[Fault, FaultInfo] = {
         "no valid ImuAccel for timing.imu_timeout_ms (or none since start-up): tilt unjudged",
         "speed scaled by monitor.tilt_reduce_scale, as for TILT",
         ("accel-dropout", "imu-dropout", *(f"{c}:ImuAccel" for c in _E2E_STALE)),
+    ),
+    Fault.ACCEL_STUCK: FaultInfo(
+        24,
+        Kind.DEGRADING,
+        "ImuAccel frames keep coming with all three axes bit-identical for longer than "
+        "monitor.accel_stuck_ms (parked or moving): tilt unjudged",
+        "speed scaled by monitor.tilt_reduce_scale, as for TILT (the tilt last judged still "
+        "counts); clears with the first reading that differs",
+        ("accel-stuck", "imu-stuck"),
     ),
 }
 

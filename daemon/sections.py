@@ -105,6 +105,16 @@ class Monitor:
         hi=10000.0,
         doc="gyro bit-identical this long while the wheels turn: IMU stuck",
     )
+    accel_stuck_ms: float = param(
+        500.0,
+        unit="ms",
+        lo=100.0,
+        hi=10000.0,
+        doc=(
+            "accelerometer bit-identical on all three axes this long while its frames keep "
+            "coming, parked or moving: ACCEL_STUCK (tilt unjudged, reduced speed)"
+        ),
+    )
     imu_saturation_radps: float = param(
         30.0, unit="rad/s", lo=1.0, hi=32.767, doc="|gyro| at or above this: saturated"
     )

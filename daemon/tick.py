@@ -69,8 +69,8 @@ REJECT_WINDOW_US = 1_000_000
 # own acceleration (braking, bends) is subtracted through the same filter (_own_specific_force).
 TILT_FILTER_TAU_S = 0.5
 # Faults under which the speed is scaled by monitor.tilt_reduce_scale: a tilt, or no way to
-# judge one (ACCEL_STALE).
-_TILT_REDUCED = frozenset({Fault.TILT, Fault.ACCEL_STALE})
+# judge one (ACCEL_STALE: no reading; ACCEL_STUCK: a reading that no longer follows the chair).
+_TILT_REDUCED = frozenset({Fault.TILT, Fault.ACCEL_STALE, Fault.ACCEL_STUCK})
 # The inputs whose rejection runs are told apart from silence (the two E2E-burst faults).
 _BURST_MESSAGES = ("Joystick", "WheelEncoders")
 # Latching faults are judged on the stick being neutral, but a stick seen neutral only for a
@@ -200,9 +200,12 @@ class DaemonState:
     yaw_mismatch_since_us: int | None = None
     accel_filtered: tuple[float, float, float] | None = None
     accel_t_us: int | None = None
+    # ACCEL_STUCK: the last raw reading and the time of the first frame that carried it.
+    accel_last_xyz: tuple[float, float, float] | None = None
+    accel_same_since_us: int | None = None
     # The chair's own specific force through the tilt filter: the slew-limited speed and its
     # low-pass (its derivative is (v - LP(v)) / tau), the low-passed v * omega; and the compensated
-    # filtered accelerometer of the last tick at which it was fresh (judged while stale).
+    # filtered accelerometer of the last tick at which it was fresh (judged while stale or stuck).
     motion_speed_mps: float = 0.0
     motion_speed_filtered_mps: float | None = None
     motion_lateral_filtered_mps2: float = 0.0
@@ -316,6 +319,9 @@ def _ingest_gyro(state: DaemonState, xyz: tuple[float, float, float], t_us: int)
 
 
 def _ingest_accel(state: DaemonState, xyz: tuple[float, float, float], t_us: int) -> None:
+    if xyz != state.accel_last_xyz:
+        state.accel_last_xyz = xyz
+        state.accel_same_since_us = t_us
     prev = state.accel_filtered
     if prev is None or state.accel_t_us is None or t_us <= state.accel_t_us:
         state.accel_filtered = xyz if prev is None else prev
@@ -352,6 +358,20 @@ def _stale(now_us: int, t_us: int | None, timeout_ms: float) -> bool:
     # timeout means the clock went backwards, and taking it as fresh would hide a dropout for
     # as long as the clock jumped (an hour back: an hour of driving on the last stick value).
     return t_us is not None and abs(now_us - t_us) > timeout_ms * 1000.0
+
+
+def _never_heard(state: DaemonState, now_us: int, t_us: int | None, timeout_ms: float) -> bool:
+    """No frame of an input since start-up for longer than its timeout: as stale as a silence.
+
+    For the gyro and the accelerometer, whose staleness only degrades: without it one that never
+    spoke would leave its judgement undone with no bit to say so. The other inputs hold the
+    start-up latch until they are in (``_conditions``).
+    """
+    return (
+        t_us is None
+        and state.started_us is not None
+        and now_us - state.started_us > timeout_ms * 1000.0
+    )
 
 
 def _recent(now_us: int, t_us: int | None, window_us: float) -> bool:
@@ -418,17 +438,24 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
         active.add(Fault.MOTOR_MISMATCH)
     if _yaw_rate_mismatch(state, now_us, e):
         active.add(Fault.YAW_RATE_MISMATCH)
-    # An accelerometer never heard from since start-up is as stale as one gone silent: tilt
-    # would otherwise go unjudged without a bit to say so.
-    never_heard = (
-        state.accel_t_us is None
-        and state.started_us is not None
-        and now_us - state.started_us > tm.imu_timeout_ms * 1e3
+    accel_stale = _never_heard(state, now_us, state.accel_t_us, tm.imu_timeout_ms) or _stale(
+        now_us, state.accel_t_us, tm.imu_timeout_ms
     )
-    accel_stale = never_heard or _stale(now_us, state.accel_t_us, tm.imu_timeout_ms)
     if accel_stale:
         active.add(Fault.ACCEL_STALE)
-    tilt = _tilt_compensated_deg(state, now_us, e, fresh=not accel_stale)
+    # Stuck: frames keep coming, all three axes bit-identical. A silent accelerometer is
+    # ACCEL_STALE only. Judged parked as well as moving: it is the sensor's noise, not motion,
+    # that changes a reading (the simulated one's, 20 LSB of the DBC's 0.001 m/s^2, never
+    # repeated all three axes in 60,000 parked frames), and a chair parked on a slope is where
+    # the tilt must be right before it sets off (docs/faults.md: measurements, premise).
+    accel_stuck = (
+        not accel_stale
+        and state.accel_same_since_us is not None
+        and now_us - state.accel_same_since_us > mon.accel_stuck_ms * 1e3
+    )
+    if accel_stuck:
+        active.add(Fault.ACCEL_STUCK)
+    tilt = _tilt_compensated_deg(state, now_us, e, fresh=not (accel_stale or accel_stuck))
     if tilt > mon.tilt_stop_deg:
         active.add(Fault.TILT_SEVERE)
     elif tilt > mon.tilt_reduce_deg:
@@ -438,8 +465,12 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
     if _recent(now_us, state.last_any_reject_us, REJECT_WINDOW_US):
         active.add(Fault.FRAMES_REJECTED)
 
-    # IMU: degrading only.
-    if _stale(now_us, gyro_t, tm.imu_timeout_ms):
+    # IMU: degrading only. A gyro never heard from is as stale as one gone silent, as for the
+    # accelerometer; the chair's first gyro frame comes with its first 10 ms burst.
+    gyro_stale = _never_heard(state, now_us, gyro_t, tm.imu_timeout_ms) or _stale(
+        now_us, gyro_t, tm.imu_timeout_ms
+    )
+    if gyro_stale:
         active.add(Fault.IMU_STALE)
     if _recent(now_us, state.gyro_saturated_t_us, tm.imu_timeout_ms * 1e3):
         active.add(Fault.IMU_SATURATED)
@@ -448,7 +479,7 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
     # only (the matrix saw both bits for an IMU dropout, which misreports the cause).
     if (
         moving
-        and not _stale(now_us, gyro_t, tm.imu_timeout_ms)
+        and not gyro_stale
         and state.gyro_same_since_us is not None
         and now_us - state.gyro_same_since_us > mon.imu_stuck_ms * 1e3
     ):
@@ -667,9 +698,11 @@ def _tilt_compensated_deg(
     A fast bend while braking (1 m/s^2 lateral, 1.5 m/s^2 braking) is 10.4 degrees off vertical
     in the raw specific force, beyond monitor.tilt_reduce_deg: judged uncompensated it halved the
     speed in hard driving on level ground (docs/evaluation.md). Gravity, which is what a slope
-    changes, is left untouched. While the accelerometer is stale (ACCEL_STALE) the value of its
-    last fresh tick is judged: a stale reading says nothing new, but a tilt it showed must not
-    clear for want of data (a latched TILT_SEVERE stays latched).
+    changes, is left untouched. While the accelerometer is stale (ACCEL_STALE) or stuck
+    (ACCEL_STUCK) the value of its last fresh tick is judged: such a reading says nothing new
+    (and a stuck one, compensated by the chair's motion since, would drift into a tilt that is
+    not there), but a tilt it showed must not clear for want of data (a latched TILT_SEVERE
+    stays latched).
     """
     forward, lateral = _own_specific_force(state, now_us, e)
     a = state.accel_filtered

@@ -87,6 +87,8 @@ class Case:
     ended, and the next try to drive judges it again)."""
     min_detections: int = 1
     """The first required code is raised at least this many times."""
+    code_bounds: tuple[tuple[str, float], ...] = ()
+    """Own detection bounds of further required codes (``detect_s`` bounds the first)."""
 
 
 def _tilt_detect_s(tilt_deg: float, threshold_deg: float) -> float:
@@ -166,8 +168,16 @@ def build_cases(cfg: Config) -> list[Case]:
         Case("tilt-severe@10", ("TILT_SEVERE",), True, _tilt_detect_s(20.0, mon.tilt_stop_deg),
              "20 deg: latching stop (TILT passes on the way up and down)",
              allowed=("TILT",), primary="TILT_SEVERE"),
-        Case("imu-stuck@10", ("IMU_STUCK",), False, mon.imu_stuck_ms / 1e3 + next_frame,
-             "IMU repeats one reading: odometry-only heading", primary="IMU_STUCK"),
+        Case("imu-stuck@10", ("IMU_STUCK", "ACCEL_STUCK"), False,
+             min(mon.imu_stuck_ms, mon.accel_stuck_ms) / 1e3 + next_frame,
+             "IMU repeats one reading, gyro and accelerometer: odometry-only heading, and tilt "
+             "unjudged so reduced speed (the accelerometer is found first: accel_stuck_ms)",
+             primary="IMU_STUCK",
+             code_bounds=(("IMU_STUCK", mon.imu_stuck_ms / 1e3 + next_frame),
+                          ("ACCEL_STUCK", mon.accel_stuck_ms / 1e3 + next_frame))),
+        Case("accel-stuck@10", ("ACCEL_STUCK",), False, mon.accel_stuck_ms / 1e3 + next_frame,
+             "ImuAccel frames keep coming with one frozen reading, the gyro reads on: tilt "
+             "unjudged, speed scaled by tilt_reduce_scale, drives on", primary="ACCEL_STUCK"),
         Case("imu-saturated@10", ("IMU_SATURATED", "TILT_SEVERE"), True, next_frame,
              "every IMU axis at full scale: the gyro is distrusted (degrading), and the "
              "saturated accelerometer reads as a 55 deg tilt, so the tilt monitor stops the "
@@ -423,6 +433,9 @@ def judge(case: Case, out: Outcome, deadband: float) -> Verdict:
     firsts = [detected[c] for c in case.required if c in detected]
     if firsts and min(firsts) > case.detect_s + 1e-9:
         problems.append(f"detected after {min(firsts):.3f} s, bound {case.detect_s:.3f} s")
+    for code, bound_s in case.code_bounds:
+        if code in detected and detected[code] > bound_s + 1e-9:
+            problems.append(f"{code} detected after {detected[code]:.3f} s, bound {bound_s:.3f} s")
 
     fault_stops = [st for st in s["stops"] if st["t_s"] >= t0 - 0.2 and st["cause"] != NEUTRAL_STOP]
     neutral_stops = [st for st in s["stops"] if st["cause"] == NEUTRAL_STOP]
@@ -640,6 +653,9 @@ def render_matrix(verdicts: list[Verdict], cfg: Config) -> str:
         " wrong sequence as its new reference, so every second frame is accepted.",
         "- An accelerometer that is silent or rejected (`accel-dropout`, `*/ImuAccel`) raises"
         " ACCEL_STALE: tilt is unjudged meanwhile, so the speed is scaled as for TILT.",
+        "- An accelerometer whose frames keep coming with one frozen reading (`accel-stuck`,"
+        " `imu-stuck`) raises ACCEL_STUCK, with the same reduced speed; it is judged only while"
+        " frames come, so a silent one (`accel-dropout`, `imu-dropout`) is ACCEL_STALE alone.",
         "- A fault of the brake kind (YAW_RATE_MISMATCH) stops with Enable = 0 at once: its"
         " deadline is the motor controller's brake, |v| / brake_decel + 3 tau + one tick.",
         f"- `motor-mismatch-both` is injected at {STRAIGHT_S:g} s, on the route's straight, so"
@@ -752,14 +768,16 @@ HAZARDS = (
         "tip-over",
         "lateral acceleration |v omega| bounded by slowing along the same arc; tilt (the "
         "chair's own acceleration removed) beyond 8 deg halves the speed, beyond 15 deg a "
-        "latching stop; an accelerometer stale or silent since start-up (ACCEL_STALE) halves "
-        "the speed as a tilt would",
+        "latching stop; an accelerometer stale or silent since start-up (ACCEL_STALE), or "
+        "stuck on one reading (ACCEL_STUCK), halves the speed as a tilt would",
         "`limits.max_lateral_accel_mps2` 1.0; `monitor.tilt_reduce_deg` 8, `tilt_stop_deg` 15, "
-        "`tilt_reduce_scale` 0.5; `timing.imu_timeout_ms` 100",
+        "`tilt_reduce_scale` 0.5; `timing.imu_timeout_ms` 100; `monitor.accel_stuck_ms` 500",
         (
             "test_safety.py::test_lateral_acceleration_slows_down_along_the_same_arc",
             "test_monitor_tilt.py::test_hard_braking_in_a_bend_on_level_ground_is_not_a_tilt",
             "test_monitor_tilt.py::test_a_slope_is_a_tilt_at_standstill_and_on_the_move",
+            "test_monitor_accel.py::"
+            "test_a_stuck_accelerometer_hides_a_slope_that_the_reduced_speed_already_covers",
             "test_fault_matrix.py::test_fault_case",
         ),
         "- (stability is ISO 7176-1 and -2, tested on the real chair)",
@@ -794,13 +812,15 @@ HAZARDS = (
     Hazard(
         "stale data",
         "each input has a timeout (latching for the stick, the encoders and the chair status, "
-        "degrading for the gyro and the accelerometer); a timestamp further in the future "
-        "than the timeout is stale too (a clock that went backwards)",
+        "degrading for the gyro and the accelerometer, which are stale too when never heard "
+        "from since start-up); a timestamp further in the future than the timeout is stale "
+        "too (a clock that went backwards)",
         "`timing.joystick_timeout_ms` 100, `encoder_timeout_ms` 100, "
         "`chair_status_timeout_ms` 300, `imu_timeout_ms` 100",
         (
             "test_fault_matrix.py::test_fault_case",
             "test_fuzz.py::test_a_clock_that_jumps_back_does_not_keep_stale_input_fresh",
+            "test_monitor_gyro_startup.py::test_a_gyro_never_heard_from_is_stale_until_it_speaks",
         ),
         "single-fault safety",
     ),
@@ -925,7 +945,7 @@ def _evidence(h: Hazard, verdicts: list[Verdict]) -> str:
         )
     if h.name == "tip-over":
         lat = _beyond(verdicts, "max_lateral_accel_mps2", lim.max_lateral_accel_mps2, "m/s^2")
-        tilt = _passing(_cases(verdicts, "tilt", "tilt-severe", "accel-dropout"))
+        tilt = _passing(_cases(verdicts, "tilt", "tilt-severe", "accel-dropout", "accel-stuck"))
         return f"true lateral acceleration {lat}; tilt: {tilt}"
     if h.name == "loss of control on a slope":
         return _passing(

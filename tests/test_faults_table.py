@@ -59,3 +59,15 @@ def test_only_latching_faults_have_a_stop_and_the_new_bits_fit_their_groups() ->
     # Latching bits 0-15, degrading bits 16-31 (docs/faults.md).
     assert all(f < 16 for f in LATCHING) and all(16 <= f < 32 for f in DEGRADING)
     assert Fault.ACCEL_STALE in DEGRADING
+
+
+def test_a_stuck_accelerometer_is_its_own_degrading_row_with_the_tilt_reaction() -> None:
+    stuck, stale = TABLE[Fault.ACCEL_STUCK], TABLE[Fault.ACCEL_STALE]
+    assert stuck.bit == 24 and Fault.ACCEL_STUCK in DEGRADING
+    assert "monitor.accel_stuck_ms" in stuck.meaning
+    assert "monitor.tilt_reduce_scale" in stuck.response and "clears" in stuck.response
+    # Its own injection, and the IMU-wide freeze (which is not a dropout: that is ACCEL_STALE).
+    assert set(stuck.injected_by) == {"accel-stuck", "imu-stuck"}
+    assert set(stuck.injected_by).isdisjoint(stale.injected_by)
+    assert "imu-stuck" in TABLE[Fault.IMU_STUCK].injected_by
+    assert "accel-stuck" not in TABLE[Fault.IMU_STUCK].injected_by, "the gyro reads on"

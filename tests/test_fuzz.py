@@ -544,9 +544,7 @@ _scalars = st.one_of(
     st.none(),
     st.booleans(),
     st.integers(-(10**30), 10**30),
-    # Integers beyond the float range (10**400) are left to the xfail test of that defect below;
-    # put them back here once it is fixed.
-    st.sampled_from([2**63, 2**64, 10**308]),
+    st.sampled_from([2**63, 2**64, 10**308, 10**400]),
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(max_size=12),
     st.sampled_from(["blf", "paper", "default", "socketcan", "1e3", ".inf", "~"]),
@@ -587,18 +585,7 @@ _documents = st.dictionaries(
 )
 
 
-def _without_known_defects(doc: Any) -> Any:
-    """An unhashable ``controller.preset`` is the TypeError of the xfail test below; until it
-    is fixed the fuzz gives such a preset as text (drop this then)."""
-    if isinstance(doc, dict) and isinstance(doc.get("controller"), dict):
-        preset = doc["controller"].get("preset")
-        if isinstance(preset, list | dict):
-            doc = {**doc, "controller": {**doc["controller"], "preset": repr(preset)}}
-    return doc
-
-
 def _load(doc: Any) -> Config | None:
-    doc = _without_known_defects(doc)
     try:
         return config_from_document(doc)
     except ConfigError as exc:

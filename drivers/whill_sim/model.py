@@ -247,6 +247,8 @@ class ImuFault(enum.Enum):
     NONE = "none"
     STUCK = "stuck"
     """Gyro and accelerometer repeat their last reading bit for bit."""
+    ACCEL_STUCK = "accel-stuck"
+    """The accelerometer alone repeats its last reading bit for bit; the gyro reads on."""
     SATURATED = "saturated"
     """Every axis reads its full scale, with the sign of the true value."""
 
@@ -688,7 +690,11 @@ class WhillModel:
             values = [min(g_full, max(-g_full, float(x))) for x in gyro] + [
                 min(a_full, max(-a_full, float(x))) for x in accel
             ]
-        reading = (values[0], values[1], values[2], values[3], values[4], values[5])
+        if self._imu_fault is ImuFault.ACCEL_STUCK:
+            last = self._last_imu
+            reading = (values[0], values[1], values[2], last[3], last[4], last[5])
+        else:
+            reading = (values[0], values[1], values[2], values[3], values[4], values[5])
         self._last_imu = reading
         return reading
 
