@@ -28,8 +28,38 @@ resolution, and not at all for non-Unix times), so each file is started at time 
 open logs the wall-clock/monotonic anchor to the journal; BLF (as a global marker) and ASC (as
 an event line) also carry it in the file. CSV does not keep the rx/tx direction.
 
-Threading: ``record()`` is meant to be called from one thread (the control loop); each counter
-in :class:`BlackBoxStats` has a single writing thread.
+Gaps. Every frame that was offered to ``record()`` but is not in the recording leaves a
+``LogEvent`` of kind ``RECORDING_GAP`` (config/whill.dbc) in its place, written as soon as the
+writer can write again: Code = frames lost (saturating at 65535), Value = seconds from the first
+to the last of them rounded up to 0.1 (saturating at 3276.7), timestamp = the first lost
+frame's, clamped between the frames written before and after it, so the file stays in time
+order (the service stamps what it records in non-decreasing time, see
+``daemon.service.Service._ingest``; BLF stores object times as offsets and readers assume they
+do not go back). One marker per contiguous run of losses, whatever their causes:
+
+- queue full: ``record()`` counts the run and, with the next frame it accepts, queues a gap
+  token just before it. After a drop it accepts again only once the writer has drained the
+  queue to half its capacity: a writer that keeps falling behind then leaves a few long gaps,
+  one marker each, instead of a marker for nearly every frame (which would only add load);
+- write error: the frames not yet durable in the abandoned file, and those dropped while no
+  file could be opened, are marked at the start of the next file that opens (Code counts what
+  was not known durable: a few of them may still be readable in the abandoned file's tail);
+- invalid: a frame the writer cannot encode is marked before the next frame;
+- at close: frames still queued when ``close()`` runs out of time are marked as the last record
+  of the open file before it is finished. If no file is open then (the disk failed), or the
+  file fails as it is finished, nothing more can be written: the loss is only counted
+  (``gap_frames_unmarked``) and logged.
+
+A marker that is itself lost (its file abandoned before it was durable) is folded into the
+next one. Markers are the recorder's own records: their Counter is a sequence of their own
+(+1 modulo 16 per marker written in the session, from 0: a value skipped is a marker lost with
+its file, its losses in the next one), outside the daemon's LogEvent sequence, which
+``DaemonCore`` alone advances and which replay checks; replay takes a marker as the point where
+the daemon's state becomes unknown (``daemon.replay``). ``dropped_closed`` (frames offered
+after ``close()``) leaves no marker: nothing is recorded after it.
+
+Threading: ``record()`` and ``close()`` are meant to be called from one thread (the control
+loop); each counter in :class:`BlackBoxStats` has a single writing thread.
 """
 
 from __future__ import annotations
@@ -37,6 +67,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
+import functools
 import io
 import logging
 import math
@@ -59,9 +90,12 @@ from can.io.canutils import CanutilsLogWriter
 from can.io.csv import CSVWriter
 from can.io.generic import MessageWriter
 
+from daemon.core import GAP_FRAMES_MAX, GAP_SPAN_MAX_S, LogKind
 from daemon.logsetup import RateLimitedLog
 from daemon.sections import Recording
 from daemon.service import Recorder
+from drivers.codec import Codec
+from drivers.e2e import COUNTER_MODULO
 
 log = logging.getLogger("wheelassist.blackbox")
 
@@ -80,11 +114,75 @@ _YIELD_EVERY = 64
 _CLOSE_GRACE_S = 0.5
 
 Opener = Callable[[Path], io.RawIOBase]
+LOG_EVENT = "LogEvent"
 
 
 def open_exclusive(path: Path) -> io.RawIOBase:
     """The default opener: a new file, never an existing one (``O_EXCL``)."""
     return io.FileIO(path, "xb")
+
+
+@functools.cache
+def _default_codec() -> Codec:
+    return Codec.from_dbc()
+
+
+@dataclass(slots=True)
+class _Gap:
+    """A run of lost frames: how many, and the timestamps of the first and the last of them
+    (None where no lost frame had a usable timestamp). Also the queue's gap token."""
+
+    frames: int = 0
+    first_s: float | None = None
+    last_s: float | None = None
+
+    def add(self, frames: int, first_s: float | None, last_s: float | None) -> None:
+        if frames <= 0:
+            return
+        self.frames += frames
+        # min/max, not order of arrival: a failing file's unsynced frames are counted lost
+        # when it fails, after frames dropped later may already have been.
+        if first_s is not None and (self.first_s is None or first_s < self.first_s):
+            self.first_s = first_s
+        if last_s is not None and (self.last_s is None or last_s > self.last_s):
+            self.last_s = last_s
+
+    def merge(self, other: _Gap) -> None:
+        self.add(other.frames, other.first_s, other.last_s)
+
+
+def _finite(value: object) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    return float(value) if math.isfinite(value) else None
+
+
+def _timestamp(msg: object) -> float | None:
+    return _finite(getattr(msg, "timestamp", None))
+
+
+def gap_value_s(first_s: float | None, last_s: float | None) -> float:
+    """A RECORDING_GAP's Value: seconds from the first to the last lost frame, rounded *up* to
+    the signal's 0.1 (so every lost frame lies within [timestamp, timestamp + Value]; the
+    1e-6 slack absorbs the float error of a span that is a whole number of tenths), saturating."""
+    if first_s is None or last_s is None or not last_s > first_s:
+        return 0.0
+    return min(GAP_SPAN_MAX_S, math.ceil((last_s - first_s) * 10.0 - 1e-6) / 10.0)
+
+
+def gap_record(
+    codec: Codec, frames: int, first_s: float | None, last_s: float | None, counter: int
+) -> bytes:
+    """The 8 bytes of a RECORDING_GAP LogEvent for ``frames`` lost (see config/whill.dbc)."""
+    return codec.encode(
+        LOG_EVENT,
+        {
+            "Kind": int(LogKind.RECORDING_GAP),
+            "Code": min(max(frames, 0), GAP_FRAMES_MAX),
+            "Value": gap_value_s(first_s, last_s),
+        },
+        counter % COUNTER_MODULO,
+    )
 
 
 @dataclass(slots=True)
@@ -93,7 +191,10 @@ class BlackBoxStats:
 
     After ``close()``: ``recorded == frames_written + dropped_write_error + dropped_invalid +
     dropped_at_close``; every frame offered is in ``recorded``, ``dropped_queue_full`` or
-    ``dropped_closed``.
+    ``dropped_closed``; and every frame lost but ``dropped_closed`` ones is accounted for by a
+    gap marker in the recording or else counted as unmarked: ``dropped_queue_full +
+    dropped_write_error + dropped_invalid + dropped_at_close == gap_frames_marked +
+    gap_frames_unmarked``. Markers are not frames: ``frames_written`` does not count them.
     """
 
     recorded: int = 0  # accepted into the queue
@@ -103,6 +204,9 @@ class BlackBoxStats:
     dropped_write_error: int = 0  # lost to a failing disk (or dropped while it recovers)
     dropped_invalid: int = 0  # the writer could not encode the frame
     dropped_at_close: int = 0  # still queued when close() ran out of time
+    gap_markers: int = 0  # RECORDING_GAP markers durable in the recording
+    gap_frames_marked: int = 0  # lost frames those markers account for (not saturated)
+    gap_frames_unmarked: int = 0  # lost frames no marker could be written for (at close)
     write_errors: dict[str, int] = field(default_factory=dict)  # by errno name
     files_written: int = 0  # files created
     files_deleted: int = 0  # own oldest files deleted for the total bound
@@ -180,7 +284,11 @@ class _LogFile:
     def __init__(self, path: Path, fmt: str, raw: io.RawIOBase, anchor: tuple[str, float]):
         self.path = path
         self.unsynced = 0  # frames handed to the writer since the last durable sync
-        self.synced = 0  # frames known durable in this file
+        self.synced = 0  # records (frames and gap markers) known durable in this file
+        self.unsynced_first_s: float | None = None  # timestamp of the first of ``unsynced``
+        self.unsynced_markers = 0  # gap markers handed to the writer since the last sync
+        self.unsynced_gap = _Gap()  # the losses those markers account for
+        self.last_s: float | None = None  # timestamp of the last record handed to the writer
         self._raw = raw
         self._buf = _DurableFile(raw, _BUFFER_BYTES)
         text, mono_s = anchor
@@ -208,31 +316,63 @@ class _LogFile:
 
     def write(self, msg: can.Message) -> None:
         self.writer.on_message_received(msg)
+        t = msg.timestamp
+        if not self.unsynced:
+            self.unsynced_first_s = t
         self.unsynced += 1
+        self.last_s = t
+
+    def write_marker(self, msg: can.Message, gap: _Gap) -> None:
+        self.writer.on_message_received(msg)
+        self.unsynced_markers += 1
+        self.unsynced_gap.merge(gap)
+        self.last_s = msg.timestamp
+
+    @property
+    def dirty(self) -> bool:
+        return bool(self.unsynced or self.unsynced_markers)
+
+    def lost(self) -> _Gap:
+        """What is lost if the file is abandoned now: its frames not yet durable, and the
+        losses its markers not yet durable stood for."""
+        gap = _Gap()
+        gap.add(self.unsynced, self.unsynced_first_s, self.last_s)
+        gap.merge(self.unsynced_gap)
+        return gap
 
     def size(self) -> int:
         if self._blf is not None:
             return self._blf.file_size()  # on disk plus the uncompressed pending container
         return self._buf.tell()
 
-    def sync(self) -> int:
-        """Make everything written so far durable; returns how many frames became so."""
+    def sync(self) -> tuple[int, int, int]:
+        """Make everything written so far durable; returns how many frames and gap markers
+        became so, and how many lost frames those markers account for."""
         if self._blf is not None:
             # BLFWriter only writes a container when 128 KiB are pending; force it out.
             self._blf._flush()
         self._buf.sync()
         return self._settle()
 
-    def finish(self) -> int:
+    def finish(self) -> tuple[int, int, int]:
         """Complete the file (BLF header, ASC trailer), make it durable and close it."""
         self.writer.stop()
         return self._settle()
 
-    def _settle(self) -> int:
-        n = self.unsynced
-        self.synced += n
-        self.unsynced = 0
-        return n
+    def _settle(self) -> tuple[int, int, int]:
+        settled = (self.unsynced, self.unsynced_markers, self.unsynced_gap.frames)
+        self.synced += self.unsynced + self.unsynced_markers
+        self.unsynced = self.unsynced_markers = 0
+        self.unsynced_first_s = None
+        if self.unsynced_gap.frames:
+            self.unsynced_gap = _Gap()
+        return settled
+
+    def forget_unsynced(self) -> None:
+        """The unsynced records were counted as lost (the file is being abandoned)."""
+        self.unsynced = self.unsynced_markers = 0
+        self.unsynced_first_s = None
+        self.unsynced_gap = _Gap()
 
     def abandon(self) -> None:
         """Close without trying to make anything more durable; never raises."""
@@ -276,6 +416,7 @@ class BlackBoxRecorder(Recorder):
         retry_backoff_s: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0, 30.0),
         log_interval_s: float = 30.0,
         close_timeout_s: float = 2.0,
+        codec: Codec | None = None,
     ) -> None:
         if config.format not in FORMATS:
             raise ValueError(f"recording.format {config.format!r}: use one of {FORMATS}")
@@ -299,7 +440,20 @@ class BlackBoxRecorder(Recorder):
         self._poll_s = min(0.05, config.flush_interval_s / 4)
         # A frame waits up to one poll to be written and the due sync up to one more.
         self._sync_after_s = config.flush_interval_s - 2 * self._poll_s
-        self._queue: deque[can.Message] = deque()
+        self._queue: deque[can.Message | _Gap] = deque()
+        # record() drops at this queue length: the capacity, and half of it after a drop until
+        # a frame is accepted again (the hysteresis of the module docstring).
+        self._limit = self._capacity
+        self._resume_below = max(1, self._capacity // 2)
+        # The control loop's run of queue-full drops not yet queued as a gap token.
+        self._lost_n = 0
+        self._lost_first_s: object = None
+        self._lost_last_s: object = None
+        # The writer's losses since the last record it wrote: the next gap marker.
+        self._pending = _Gap()
+        self._gap_counter = 0
+        self._codec = codec if codec is not None else _default_codec()
+        self._log_id = self._codec.arbitration_id(LOG_EVENT)
         self._closing = False
         self._closed = False
         self._close_deadline = math.inf
@@ -334,15 +488,32 @@ class BlackBoxRecorder(Recorder):
                 return
             q = self._queue
             n = len(q)
-            if n >= self._capacity:
+            if n >= self._limit:
                 self.stats.dropped_queue_full += 1
+                self._limit = self._resume_below
+                t = getattr(msg, "timestamp", None)
+                if not self._lost_n:
+                    self._lost_first_s = t
+                self._lost_n += 1
+                self._lost_last_s = t
                 return
+            if self._lost_n:
+                self._queue_gap()
             q.append(msg)
             self.stats.recorded += 1
             if n >= self.stats.queue_high_water:
                 self.stats.queue_high_water = n + 1
         except Exception:  # try is free on the hot path; contextlib.suppress is not
             pass
+
+    def _queue_gap(self) -> None:
+        """The run of drops ends here: a token in its place, for the writer to mark."""
+        self._queue.append(
+            _Gap(self._lost_n, _finite(self._lost_first_s), _finite(self._lost_last_s))
+        )
+        self._lost_n = 0
+        self._lost_first_s = self._lost_last_s = None
+        self._limit = self._capacity
 
     def snapshot(self) -> BlackBoxStats:
         """A copy of the counters, safe to read while the writer runs."""
@@ -353,6 +524,10 @@ class BlackBoxRecorder(Recorder):
         if self._closed:
             return
         self._closed = True
+        if self._lost_n:
+            # Drops with no frame after them: the writer marks them at the end.
+            with contextlib.suppress(Exception):
+                self._queue_gap()
         wait_s = self._close_timeout_s if timeout_s is None else timeout_s
         self._close_deadline = self._clock() + wait_s
         self._closing = True
@@ -377,20 +552,48 @@ class BlackBoxRecorder(Recorder):
                     break
                 self._maybe_sync()
                 self._wake.wait(self._poll_s)
-            left = len(self._queue)
-            if left:
-                self._queue.clear()
-                self.stats.dropped_at_close += left
-                log.error("black-box close: %d frames not written in time", left)
-            f = self._file
-            if f is not None:
-                self._file = None
-                self._retire(f, None)
+            self._close_gaps()
         except Exception:
             self.stats.writer_failed = True
             log.exception("black-box writer failed; recording stopped")
             if self._file is not None:
                 self._file.abandon()
+
+    def _close_gaps(self) -> None:
+        """At close: what is still queued is lost; mark every loss as the open file's last
+        record, then finish it. Without a file (or if finishing fails) only count it."""
+        q = self._queue
+        left = 0
+        pending = self._pending
+        while q:
+            item = q.popleft()
+            if isinstance(item, _Gap):
+                pending.merge(item)
+            else:
+                left += 1
+                t = _timestamp(item)
+                pending.add(1, t, t)
+        if left:
+            self.stats.dropped_at_close += left
+            log.error("black-box close: %d frames not written in time", left)
+        f = self._file
+        if self._pending.frames and f is not None:
+            self._write_gap(f, None)
+        f = self._file
+        if f is not None:
+            self._file = None
+            self._retire(f, None)
+        gap = self._pending
+        if gap.frames:
+            self.stats.gap_frames_unmarked += gap.frames
+            self._pending = _Gap()
+            first = "?" if gap.first_s is None else f"{gap.first_s:.6f}"
+            log.error(
+                "black-box close: %d lost frames (from t = %s s) left without a gap marker: "
+                "no file could be written",
+                gap.frames,
+                first,
+            )
 
     def _drain(self) -> None:
         q = self._queue
@@ -398,7 +601,11 @@ class BlackBoxRecorder(Recorder):
         while q:
             if self._closing and n % 256 == 0 and self._clock() > self._close_deadline:
                 return
-            self._write(q.popleft())
+            item = q.popleft()
+            if isinstance(item, _Gap):
+                self._pending.merge(item)
+                continue
+            self._write(item)
             n += 1
             if n % _YIELD_EVERY == 0:
                 time.sleep(0)
@@ -408,20 +615,25 @@ class BlackBoxRecorder(Recorder):
     def _write(self, msg: can.Message) -> None:
         f = self._file
         if f is None and (self._clock() < self._retry_at or (f := self._open_next()) is None):
-            self.stats.dropped_write_error += 1
+            self._lose_to_write_error(msg)
             return
         assert f is not None
+        if self._pending.frames and not self._write_gap(f, _timestamp(msg)):
+            self._lose_to_write_error(msg)
+            return
         try:
             f.write(msg)
         except OSError as exc:
-            self.stats.dropped_write_error += 1
+            self._lose_to_write_error(msg)
             self._fail(exc)
             return
         except Exception as exc:
             self.stats.dropped_invalid += 1
+            t = _timestamp(msg)
+            self._pending.add(1, t, t)
             self._errlog.log(logging.WARNING, "invalid", f"black box: frame not recordable: {exc}")
             return
-        if f.unsynced == 1:
+        if f.unsynced == 1 and not f.unsynced_markers:
             self._dirty_since = self._clock()
         if f.size() >= self._max_file_bytes:
             self._file = None
@@ -430,6 +642,51 @@ class BlackBoxRecorder(Recorder):
                 self._open_next()
             else:
                 self._schedule_retry()
+
+    def _lose_to_write_error(self, msg: can.Message) -> None:
+        self.stats.dropped_write_error += 1
+        t = _timestamp(msg)
+        self._pending.add(1, t, t)
+
+    def _write_gap(self, f: _LogFile, next_s: float | None) -> bool:
+        """Write the pending losses' marker into ``f``, before a frame at ``next_s`` (None: as
+        the file's last record). False if the file failed: it is retired and the losses stay
+        pending (with the file's own)."""
+        gap = self._pending
+        # The first lost frame's time, kept between the records around it: time order.
+        t = gap.first_s if gap.first_s is not None else next_s
+        if t is None:
+            t = f.last_s if f.last_s is not None else self._clock()
+        if next_s is not None and t > next_s:
+            t = next_s
+        if f.last_s is not None and t < f.last_s:
+            t = f.last_s
+        data = gap_record(self._codec, gap.frames, gap.first_s, gap.last_s, self._gap_counter)
+        marker = can.Message(
+            timestamp=t, arbitration_id=self._log_id, data=data, is_extended_id=False, is_rx=False
+        )
+        try:
+            f.write_marker(marker, gap)
+        except OSError as exc:
+            self._fail(exc)
+            return False
+        self._gap_counter = (self._gap_counter + 1) % COUNTER_MODULO
+        self._pending = _Gap()
+        if f.unsynced_markers == 1 and not f.unsynced:
+            self._dirty_since = self._clock()
+        self._errlog.log(
+            logging.WARNING,
+            "gap",
+            f"black box: recording gap marked in {f.path.name}: {gap.frames} frames lost "
+            f"from t = {t:.6f} s",
+        )
+        return True
+
+    def _settled(self, counts: tuple[int, int, int]) -> None:
+        frames, markers, gap_frames = counts
+        self.stats.frames_written += frames
+        self.stats.gap_markers += markers
+        self.stats.gap_frames_marked += gap_frames
 
     def _report_queue_drops(self) -> None:
         dropped = self.stats.dropped_queue_full
@@ -444,19 +701,19 @@ class BlackBoxRecorder(Recorder):
 
     def _maybe_sync(self) -> None:
         f = self._file
-        if f is None or f.unsynced == 0:
+        if f is None or not f.dirty:
             return
         t0 = self._clock()
         if t0 - self._dirty_since < self._sync_after_s:
             return
         try:
-            n = f.sync()
+            counts = f.sync()
         except OSError as exc:
             self._fail(exc)
             return
         dt = self._clock() - t0
         self.stats.flushes += 1
-        self.stats.frames_written += n
+        self._settled(counts)
         self.stats.max_flush_s = max(self.stats.max_flush_s, dt)
         size = f.size()
         self.stats.bytes_written = self._closed_bytes + size
@@ -488,17 +745,19 @@ class BlackBoxRecorder(Recorder):
 
     def _retire(self, f: _LogFile, exc: OSError | None) -> bool:
         """Close ``f``: finish it if ``exc`` is None, else (or if finishing fails) abandon it,
-        counting its frames not yet durable as dropped. True if it finished properly."""
+        counting its frames not yet durable as dropped (and, with the losses its markers not
+        yet durable stood for, as the next gap). True if it finished properly."""
         self.stats.current_file = ""
         if exc is None:
             try:
-                self.stats.frames_written += f.finish()
+                self._settled(f.finish())
             except OSError as e:
                 exc = e
         if exc is not None:
             self._note_error(exc, f"writing {f.path.name}")
             self.stats.dropped_write_error += f.unsynced
-            f.unsynced = 0
+            self._pending.merge(f.lost())
+            f.forget_unsynced()
             f.abandon()
         if exc is not None and f.synced == 0:
             # Nothing durable in it: keeping it would leave one empty file per retry.

@@ -35,6 +35,7 @@ class LogKind(enum.IntEnum):
     FAULT_RAISED = 3
     FAULT_CLEARED = 4
     SHUTDOWN = 5
+    RECORDING_GAP = 6  # written by the black-box recorder, not by DaemonCore (daemon.blackbox)
 
 
 # LogEvent codes that replay acts on (the recording's own protocol, see daemon.replay).
@@ -43,6 +44,11 @@ START_RECEIVER_RESET = 1  # DAEMON_START: the bus was reopened, counters taken a
 NOT_SENT_BUS_DOWN = 1  # COMMAND_NOT_SENT: the tick ran with bus_ok = False, nothing was sent
 NOT_SENT_SEND_FAILED = 2  # COMMAND_NOT_SENT: the send of this tick's command failed
 RELOAD_NO_PROFILE = 0xFFFF  # CONFIG_RELOAD Code when the reload names no profile
+# RECORDING_GAP: Code = frames lost (this many or more at the maximum), Value = seconds from the
+# first to the last lost frame rounded up to 0.1 (that long or longer at the maximum); its
+# Counter is the recorder's own sequence, outside the daemon's LogEvent sequence (the DBC).
+GAP_FRAMES_MAX = 0xFFFF
+GAP_SPAN_MAX_S = 3276.7
 
 
 @dataclass(frozen=True, slots=True)

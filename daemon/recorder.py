@@ -1,8 +1,9 @@
 """Recording frames to python-can log files (.blf, .asc, .log, .csv, ... by extension).
 
 ``SyncRecorder`` writes in the caller's thread: right for the simulator on simulated time,
-where nothing is real-time. The service uses the black-box recorder (off the hot path,
-rotating, bounded) instead.
+where nothing is real-time. It never drops a frame (a failing write raises), so its recordings
+hold no RecordingGap markers. The service uses the black-box recorder (off the hot path,
+rotating, bounded, marking what it loses: ``daemon.blackbox``) instead.
 """
 
 from __future__ import annotations

@@ -78,8 +78,22 @@ still differs is reported; nothing is assumed equal without being compared.
 Gaps. A file that ends torn or unfinished (a power loss, a file the black box abandoned) is
 read up to its damage; if more files follow, frames are missing in between and the state counts
 as unknown again, as at the start of a mid-drive log. The last tick of a log whose records were
-cut off is not judged. Frames the black box dropped (queue full) leave no mark in the recording:
-a replay then diverges at that point and reports the difference.
+cut off is not judged. Frames the black box could not record (its queue full, a failing disk, a
+frame it could not encode, the end of its time at close) are marked where they are missing by a
+``LogEvent`` RECORDING_GAP (Code = frames lost, Value = their time span, rounded up to 0.1 s;
+``daemon.blackbox``). A marker is reported (``ReplayResult.recording_gaps``: where, how many)
+and treated as such a gap: the missing frames may have been anything (inputs, ticks, the
+daemon's LogEvents), so from the marker on the state is unknown and nothing is compared until
+the next re-establishment point R (conditions 1-4 above, the warm-up counted from the gap);
+those ticks are counted as ``ticks_gap_affected``, not as differences. At every gap the
+replayed receiver takes its next frames as fresh counter references (the live daemon saw the
+lost frames, so the chair's counters ran on without a jump for it), and the daemon's LogEvent
+counter is taken afresh after R (LogEvents may be among the lost frames). A marker is the
+recorder's record, not the daemon's: it is neither compared nor part of the daemon's LogEvent
+counter sequence (its Counter is the recorder's own, see config/whill.dbc), and ``--out``
+passes it on to ``replayed.blf``, which lacks the same frames. A log without gaps replays
+exactly as it did before markers existed. Frames missing with no mark (a log cut by another
+tool) still show as differences.
 
 Exit status with ``--compare``: 0 if every compared frame is identical, 1 on the first
 difference (reported with its frame index, time, both byte strings and their decoded values) or
@@ -114,6 +128,7 @@ import can
 from can.io.blf import BLFParseError
 
 from daemon.core import (
+    GAP_FRAMES_MAX,
     NOT_SENT_BUS_DOWN,
     NOT_SENT_SEND_FAILED,
     RELOAD_NO_PROFILE,
@@ -209,6 +224,24 @@ class Difference:
         return "\n".join(lines)
 
 
+@dataclass(frozen=True, slots=True)
+class RecordingGap:
+    """A RECORDING_GAP marker of the log: ``frames`` lost (``GAP_FRAMES_MAX``: that many or
+    more) from ``t_s`` on, within ``span_s`` (rounded up to 0.1 s), marked at ``frame_index``."""
+
+    frame_index: int
+    t_s: float
+    frames: int
+    span_s: float
+
+    def describe(self) -> str:
+        more = " or more" if self.frames >= GAP_FRAMES_MAX else ""
+        return (
+            f"at {self.t_s:.3f} s (frame {self.frame_index}): {self.frames}{more} frames "
+            f"within {self.span_s:.1f} s"
+        )
+
+
 @dataclass(slots=True)
 class ReplayResult:
     """What a replay found. ``identical``: something was compared and nothing differed."""
@@ -224,6 +257,8 @@ class ReplayResult:
     daemon_starts: int = 0
     reestablished_s: list[float] = field(default_factory=list)  # mid-drive: each point R
     ticks_unverifiable: int = 0  # mid-drive: heading hold, until the next point R
+    recording_gaps: list[RecordingGap] = field(default_factory=list)  # the recorder's markers
+    ticks_gap_affected: int = 0  # after a gap (marked or a torn file), until the next point R
     compared: dict[str, int] = field(default_factory=dict)
     differing: dict[str, int] = field(default_factory=dict)
     first_difference: Difference | None = None
@@ -263,6 +298,21 @@ class ReplayResult:
             lines.append(
                 f"  not verifiable  {self.ticks_unverifiable} ticks (heading hold in a log "
                 "without the daemon's start)"
+            )
+        if self.recording_gaps:
+            gaps = self.recording_gaps
+            lost = sum(g.frames for g in gaps)
+            more = "+" if any(g.frames >= GAP_FRAMES_MAX for g in gaps) else ""
+            lines.append(
+                f"  recording gaps  {len(gaps)} marked by the recorder, {lost}{more} frames lost"
+            )
+            lines.extend(f"                  {g.describe()}" for g in gaps[:5])
+            if len(gaps) > 5:
+                lines.append("                  ...")
+        if self.ticks_gap_affected:
+            lines.append(
+                f"  gap-affected    {self.ticks_gap_affected} ticks not compared (after a gap in "
+                "the recording, until the state was re-established)"
             )
         if self.compared:
             per = ", ".join(
@@ -427,6 +477,7 @@ def warmup_us(settings: Settings) -> int:
         tm.imu_timeout_ms,
         tm.chair_status_timeout_ms,
         mon.imu_stuck_ms,
+        mon.accel_stuck_ms,
         mon.imu_disagree_ms,
         mon.motor_mismatch_ms,
         mon.yaw_mismatch_ms,
@@ -474,6 +525,7 @@ class _Replay:
         self.shutdown = False  # a SHUTDOWN LogEvent was seen: every later tick stops
         self.established = False  # frames are compared (exact, or past a point R)
         self.tainted = False  # mid-drive: heading hold since the last point R
+        self.after_gap = False  # frames went missing since the last point R (a gap)
         self.logevent_sync = False  # mid-drive: the LogEvent counter is still unknown
         self.first_t_us: int | None = 0  # warm-up start: the first frame, or after a gap
         self.tick_index = -1
@@ -532,9 +584,13 @@ class _Replay:
         if not isinstance(decoded, Decoded):
             self.result.corrupt_records += 1
             return False
-        self.last_log_counter = decoded.counter
         v = decoded.values
         kind, code, value = int(v["Kind"]), int(v["Code"]), float(v["Value"])
+        if kind == LogKind.RECORDING_GAP:
+            # The recorder's, not the daemon's: outside its counter sequence, never compared.
+            self.recording_gap(data, code, value, t_s, index)
+            return False
+        self.last_log_counter = decoded.counter
         core = self.core
         if kind == LogKind.DAEMON_START:
             self._finish_tick()
@@ -546,6 +602,7 @@ class _Replay:
                 self.shutdown = False
                 self.exact = self.established = True
                 self.tainted = self.logevent_sync = self.tick_compared = False
+                self.after_gap = False
                 self.prev_both_stopped = False
                 self.candidate = None
                 self.pending.clear()
@@ -643,6 +700,8 @@ class _Replay:
                 self._compare_logs([marker], [computed_marker], index, t_s)
         elif self.established:
             res.ticks_unverifiable += 1
+        elif self.after_gap:
+            res.ticks_gap_affected += 1
         self.pending.clear()
         self.expected_status = list(tf.status) if bus_ok and tf.status else []
         if self.out is not None:
@@ -752,11 +811,12 @@ class _Replay:
         elif mode == Mode.USER_ONLY and state.n > 1.0:
             state.assist_on = False
         self.established = True
-        self.tainted = False
+        self.tainted = self.after_gap = False
         self.result.reestablished_s.append(self.tick_t_s)
 
     def gap(self) -> None:
-        """Frames are missing here (a torn file before the next one): state unknown again."""
+        """Frames are missing here (a torn file before the next one, or a recording gap
+        marker): state unknown again."""
         self.release(False)
         # What the last tick still expected may be among the missing frames: not a difference.
         self.expected_status = []
@@ -767,6 +827,20 @@ class _Replay:
         self.candidate = None
         self.pending.clear()
         self.first_t_us = None
+        self.after_gap = True
+        # The live daemon saw the missing frames: no counter jump for it, so none here either.
+        self.core.receiver.reset()
+        # Daemon LogEvents may be among them: their counter is taken afresh after R.
+        self.last_log_counter = None
+
+    def recording_gap(
+        self, data: bytes, frames: int, span_s: float, t_s: float, index: int
+    ) -> None:
+        """A RECORDING_GAP marker: reported, then a gap like any other."""
+        self.result.recording_gaps.append(RecordingGap(index, t_s, frames, span_s))
+        self.gap()
+        # The replayed recording lacks the same frames: it keeps the mark.
+        self._record(t_s, ((self.log_id, data),))
 
     def finish(self) -> None:
         """The log ended: a last tick whose records were cut off (a power loss can end a file
@@ -823,7 +897,7 @@ class _Replay:
                 computed=computed,
                 logged_values=self._values(name, logged),
                 computed_values=self._values(name, computed),
-                note=self._hint(name),
+                note=self._hint(name) or self._gap_hint(),
             )
 
     def _values(self, name: str, data: bytes | None) -> dict[str, float] | str | None:
@@ -834,6 +908,15 @@ class _Replay:
         except Exception as exc:  # a corrupt logged frame is reported, not raised
             return f"undecodable: {exc}"
         return {k: float(v) if isinstance(v, float) else v for k, v in values.items()}
+
+    def _gap_hint(self) -> str:
+        gaps = self.result.recording_gaps
+        if not gaps:
+            return ""
+        return (
+            f"the log has {len(gaps)} recording gap(s) before this point (the first "
+            f"{gaps[0].describe()}); compared again only after the state was re-established"
+        )
 
     def _hint(self, name: str) -> str:
         status = self.logged_status
@@ -1251,12 +1334,15 @@ def main(args: argparse.Namespace) -> int:
     if result.frames_compared == 0:
         print("nothing compared: the daemon's state was never established in this log")
         return EXIT_FAILURE
-    print(f"identical: {result.frames_compared} frames compared")
+    gaps = len(result.recording_gaps)
+    also = f" ({gaps} recording gap(s) not judged, see above)" if gaps else ""
+    print(f"identical: {result.frames_compared} frames compared{also}")
     return EXIT_OK
 
 
 __all__ = [
     "Difference",
+    "RecordingGap",
     "ReplayResult",
     "ReplayedTick",
     "log_files",

@@ -1,4 +1,7 @@
-"""The black-box recorder: round trip, rotation and bound, flush, failing and slow disks, close."""
+"""The black-box recorder: round trip, rotation and bound, flush, failing and slow disks, close.
+
+Where frames are lost the recording holds RECORDING_GAP markers (``gaps`` below checks them
+wherever a test loses frames; tests/test_recording_gap.py tests them one cause at a time)."""
 
 from __future__ import annotations
 
@@ -23,7 +26,12 @@ from daemon.blackbox import (
     read_recording,
     recording_files,
 )
+from daemon.core import LogKind
 from daemon.sections import Recording
+from drivers.codec import Codec, Decoded
+
+CODEC = Codec.from_dbc()
+LOG_EVENT = CODEC.arbitration_id("LogEvent")
 
 FORMATS = ("blf", "asc", "log", "csv")
 KEEPS_DIRECTION = {"blf", "asc", "log"}
@@ -106,6 +114,34 @@ def wait_until(pred: Callable[[], bool], timeout_s: float = 3.0) -> bool:
 def accounted(r: BlackBoxRecorder) -> int:
     s = r.stats
     return s.frames_written + s.dropped_write_error + s.dropped_invalid + s.dropped_at_close
+
+
+def gap_values(m: can.Message) -> Decoded | None:
+    """The decoded RECORDING_GAP marker ``m`` is (CRC checked), or None for any other frame."""
+    if m.arbitration_id != LOG_EVENT or m.is_extended_id or len(m.data) != 8:
+        return None
+    d = CODEC.decode(LOG_EVENT, bytes(m.data), 0)
+    if isinstance(d, Decoded) and d.values["Kind"] == LogKind.RECORDING_GAP:
+        return d
+    return None
+
+
+def gaps(r: BlackBoxRecorder, back: list[can.Message]) -> tuple[list[can.Message], list[Decoded]]:
+    """Split what was read back into frames and gap markers, checking the markers against the
+    stats: one per durable marker, their counts summing to what they stand for, their own
+    counter sequence, and the whole recording in time order."""
+    marks = [gap_values(m) for m in back]
+    found = [d for d in marks if d is not None]
+    s = r.stats
+    assert len(found) == s.gap_markers
+    assert sum(int(d.values["Code"]) for d in found) == s.gap_frames_marked
+    lost = s.dropped_queue_full + s.dropped_write_error + s.dropped_invalid + s.dropped_at_close
+    assert lost == s.gap_frames_marked + s.gap_frames_unmarked
+    assert all(int(d.values["Code"]) > 0 for d in found)
+    assert [d.counter for d in found] == [i % 16 for i in range(len(found))]
+    stamps = [m.timestamp for m in back]
+    assert stamps == sorted(stamps)
+    return [m for m, d in zip(back, marks, strict=True) if d is None], found
 
 
 @pytest.fixture
@@ -403,7 +439,12 @@ def test_disk_full_drops_counts_logs_once_and_resumes(
     assert s.recorded == len(sent) == accounted(r)
     assert s.files_abandoned >= 2
     assert len(recording_files(r.directory)) == 2  # failed retries left no empty files behind
-    back = read_all(str(r.directory))
+    back, marks = gaps(r, read_all(str(r.directory)))
+    # Everything lost in one run from the first frame after the fault: one marker, at the
+    # start of the file that worked again, at the time of that first frame.
+    assert len(marks) == 1 and marks[0].values["Code"] == s.dropped_write_error
+    (mark,) = [m for m in read_recording(recording_files(r.directory)[1]).frames[:1]]
+    assert gap_values(mark) is not None and mark.timestamp == pytest.approx(sent[50].timestamp)
     got = [key(m) for m in back]
     want = [key(m) for m in sent]
     assert got[:50] == want[:50]  # everything durable before the fault
@@ -451,9 +492,11 @@ def test_fsync_eio_and_unwritable_new_file_are_survived(
         r.record(m)
     r.close()
     assert accounted(r) == r.stats.recorded == 300
-    back = [key(m) for m in read_all(str(r.directory))]
+    frames_back, marks = gaps(r, read_all(str(r.directory)))
+    back = [key(m) for m in frames_back]
     assert back[-100:] == [key(m) for m in sent[200:]]
     assert r.stats.frames_written == len(back)
+    assert marks and r.stats.gap_frames_unmarked == 0
 
 
 def test_slow_disk_never_slows_record(tmp_path: Path) -> None:
@@ -484,9 +527,14 @@ def test_slow_disk_never_slows_record(tmp_path: Path) -> None:
         r.close()
         assert disk.writes > 0
         assert accounted(r) == r.stats.recorded
-        back = read_all(str(r.directory))
+        back, marks = gaps(r, read_all(str(r.directory)))
         assert len(back) == r.stats.frames_written > 0
         assert_in_order_subsequence(back, sent)
+        # One marker per run of drops; after a drop the queue drains below half before it takes
+        # frames again, so runs are at least 51 accepted frames apart (not one marker for
+        # nearly every frame of a full queue's churn).
+        assert marks and s.gap_frames_unmarked == 0
+        assert len(marks) <= 1 + s.recorded // 51
         if durations[-1] < 0.005:
             break
     assert min(worst_by_attempt) < 0.005, worst_by_attempt
@@ -501,6 +549,12 @@ def test_record_never_raises(tmp_path: Path) -> None:
     assert r.stats.dropped_invalid == 1
     assert r.stats.frames_written == 1
     assert r.stats.dropped_closed == 1
+    # The frame it could not write is marked in its place (it had no time: the next one's).
+    back = read_all(str(r.directory))
+    frames_back, marks = gaps(r, back)
+    assert len(marks) == 1 and marks[0].values["Code"] == 1
+    assert [key(m) for m in frames_back] == [key(frames(1)[0])]
+    assert back[0].timestamp == back[1].timestamp and gap_values(back[0]) is not None
 
 
 # ---------------------------------------------------------------------- start and close
@@ -549,6 +603,10 @@ def test_close_is_bounded_on_a_stalled_disk(tmp_path: Path) -> None:
     assert not r._thread.is_alive()
     assert accounted(r) == r.stats.recorded == 5000
     assert r.stats.dropped_at_close > 0
+    # What close() had no time for is marked as the file's last record.
+    back, marks = gaps(r, read_all(str(r.directory)))
+    assert len(marks) == 1 and marks[0].values["Code"] == r.stats.dropped_at_close
+    assert len(back) == r.stats.frames_written == 5000 - r.stats.dropped_at_close
 
 
 def test_blackbox_is_a_service_recorder() -> None:

@@ -64,7 +64,7 @@ SIGNALS = {
     ("ChairStatus", "SpeedMode"): (4, False, 1, "", (0, 5)),
     ("ChairStatus", "ErrorCode"): (8, False, 1, "", (0, 255)),
     ("ChairStatus", "SafeState"): (1, False, 1, "", (0, 1)),
-    ("LogEvent", "Kind"): (8, False, 1, "", (0, 5)),
+    ("LogEvent", "Kind"): (8, False, 1, "", (0, 6)),
     ("LogEvent", "Code"): (16, False, 1, "", (0, 65535)),
     ("LogEvent", "Value"): (16, True, 0.1, "", (-3276.7, 3276.7)),
 }
@@ -186,6 +186,7 @@ def test_value_tables(db: Database) -> None:
         3: "FaultRaised",
         4: "FaultCleared",
         5: "ShutdownRequested",
+        6: "RecordingGap",
     }
 
 
