@@ -96,6 +96,9 @@ monitor:
   tilt_reduce_scale: 0.5  # speed scale applied while tilted beyond tilt_reduce_deg; [0.1, 1]
   imu_stuck_ms: 1000.0  # gyro bit-identical this long while the wheels turn: IMU stuck; [100, 10000] ms
   accel_stuck_ms: 500.0  # accelerometer bit-identical on all three axes this long while its frames keep coming, parked or moving: ACCEL_STUCK (tilt unjudged, reduced speed); [100, 10000] ms
+  accel_saturation_mps2: 30.0  # |any accelerometer axis| at or above this is the sensor's full scale: ACCEL_IMPLAUSIBLE at once (set it just below the real sensor's range); [12, 32.767] m/s^2
+  accel_magnitude_tolerance_mps2: 2.0  # filtered specific force, the chair's own acceleration removed, further than this from g is no gravity (a slope keeps |g|): ACCEL_IMPLAUSIBLE after accel_implausible_ms; keep it above hypot(max(limits.max_linear_accel_mps2, max_linear_decel_mps2), max_lateral_accel_mps2), the most the compensation can be off (docs/faults.md); [0.5, 9] m/s^2
+  accel_implausible_ms: 500.0  # how long |filtered specific force| must stay off g before ACCEL_IMPLAUSIBLE; [0, 10000] ms
   imu_saturation_radps: 30.0  # |gyro| at or above this: saturated; [1, 32.767] rad/s
   imu_disagree_radps: 0.35  # gyro vs odometry yaw rate gap for disagreement; [0.05, 5] rad/s
   imu_disagree_ms: 500.0  # how long the gap must last; [50, 10000] ms

@@ -70,6 +70,7 @@ class Fault(enum.IntEnum):
     TILT = 22
     ACCEL_STALE = 23
     ACCEL_STUCK = 24
+    ACCEL_IMPLAUSIBLE = 25
 
     @property
     def mask(self) -> int:
@@ -192,8 +193,8 @@ TABLE: dict[Fault, FaultInfo] = {
         Kind.LATCHING,
         "tilt beyond monitor.tilt_stop_deg (the chair's own acceleration removed)",
         _STOP,
-        # A saturated accelerometer reads as a 55 degree tilt: the tilt monitor stops the chair.
-        ("tilt-severe", "imu-saturated"),
+        # A saturated accelerometer is ACCEL_IMPLAUSIBLE (tilt unjudged), no longer this row.
+        ("tilt-severe",),
     ),
     Fault.YAW_RATE_MISMATCH: FaultInfo(
         13,
@@ -269,6 +270,20 @@ TABLE: dict[Fault, FaultInfo] = {
         "speed scaled by monitor.tilt_reduce_scale, as for TILT (the tilt last judged still "
         "counts); clears with the first reading that differs",
         ("accel-stuck", "imu-stuck"),
+    ),
+    Fault.ACCEL_IMPLAUSIBLE: FaultInfo(
+        25,
+        Kind.DEGRADING,
+        "ImuAccel cannot be gravity: an axis at or beyond monitor.accel_saturation_mps2 "
+        "(held for timing.imu_timeout_ms), or the filtered specific force, the chair's own "
+        "acceleration removed, off g by more than monitor.accel_magnitude_tolerance_mps2 for "
+        "monitor.accel_implausible_ms (a slope turns gravity, it never changes |g|): tilt "
+        "unjudged",
+        "speed scaled by monitor.tilt_reduce_scale, as for TILT (the tilt last judged still "
+        "counts, so a latched TILT_SEVERE stays); clears once the reading is plausible again",
+        # A saturated IMU reads every accelerometer axis at full scale (a 55 degree "tilt" that
+        # is no gravity: |a| = 55 m/s^2); named as the sensor fault it is, not as TILT_SEVERE.
+        ("imu-saturated",),
     ),
 }
 

@@ -478,6 +478,7 @@ def warmup_us(settings: Settings) -> int:
         tm.chair_status_timeout_ms,
         mon.imu_stuck_ms,
         mon.accel_stuck_ms,
+        mon.accel_implausible_ms,
         mon.imu_disagree_ms,
         mon.motor_mismatch_ms,
         mon.yaw_mismatch_ms,

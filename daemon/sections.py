@@ -115,6 +115,36 @@ class Monitor:
             "coming, parked or moving: ACCEL_STUCK (tilt unjudged, reduced speed)"
         ),
     )
+    accel_saturation_mps2: float = param(
+        30.0,
+        unit="m/s^2",
+        lo=12.0,
+        hi=32.767,
+        doc=(
+            "|any accelerometer axis| at or above this is the sensor's full scale: "
+            "ACCEL_IMPLAUSIBLE at once (set it just below the real sensor's range)"
+        ),
+    )
+    accel_magnitude_tolerance_mps2: float = param(
+        2.0,
+        unit="m/s^2",
+        lo=0.5,
+        hi=9.0,
+        doc=(
+            "filtered specific force, the chair's own acceleration removed, further than this "
+            "from g is no gravity (a slope keeps |g|): ACCEL_IMPLAUSIBLE after "
+            "accel_implausible_ms; keep it above hypot(max(limits.max_linear_accel_mps2, "
+            "max_linear_decel_mps2), max_lateral_accel_mps2), the most the compensation can "
+            "be off (docs/faults.md)"
+        ),
+    )
+    accel_implausible_ms: float = param(
+        500.0,
+        unit="ms",
+        lo=0.0,
+        hi=10000.0,
+        doc="how long |filtered specific force| must stay off g before ACCEL_IMPLAUSIBLE",
+    )
     imu_saturation_radps: float = param(
         30.0, unit="rad/s", lo=1.0, hi=32.767, doc="|gyro| at or above this: saturated"
     )

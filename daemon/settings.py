@@ -19,6 +19,7 @@ single values. Everything is refused with exit status 2 and a message naming the
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -161,6 +162,19 @@ def _cross_checks(cfg: Config) -> list[str]:
             f"monitor.tilt_stop_deg ({mon.tilt_stop_deg:g})"
         )
     veh, lim = cfg.vehicle, cfg.limits
+    # The tilt compensation may be wrong by at most its clamp (daemon.tick._own_specific_force):
+    # a tolerance below that could take real gravity, read through a wrong speed estimate, for
+    # a sensor fault (ACCEL_IMPLAUSIBLE) and leave a real slope unjudged.
+    clamp_mps2 = math.hypot(
+        max(lim.max_linear_accel_mps2, lim.max_linear_decel_mps2), lim.max_lateral_accel_mps2
+    )
+    if not mon.accel_magnitude_tolerance_mps2 > clamp_mps2:
+        problems.append(
+            f"monitor.accel_magnitude_tolerance_mps2 ({mon.accel_magnitude_tolerance_mps2:g}) "
+            f"must exceed {clamp_mps2:.3g} m/s^2, the most the tilt compensation can be off "
+            "(hypot of max(limits.max_linear_accel_mps2, limits.max_linear_decel_mps2) and "
+            "limits.max_lateral_accel_mps2)"
+        )
     smallest_radius_m = veh.wheel_radius_m * min(
         veh.left_radius_multiplier, veh.right_radius_multiplier
     )

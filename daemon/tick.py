@@ -69,8 +69,11 @@ REJECT_WINDOW_US = 1_000_000
 # own acceleration (braking, bends) is subtracted through the same filter (_own_specific_force).
 TILT_FILTER_TAU_S = 0.5
 # Faults under which the speed is scaled by monitor.tilt_reduce_scale: a tilt, or no way to
-# judge one (ACCEL_STALE: no reading; ACCEL_STUCK: a reading that no longer follows the chair).
-_TILT_REDUCED = frozenset({Fault.TILT, Fault.ACCEL_STALE, Fault.ACCEL_STUCK})
+# judge one (ACCEL_STALE: no reading; ACCEL_STUCK: a reading that no longer follows the chair;
+# ACCEL_IMPLAUSIBLE: a reading that cannot be gravity).
+_TILT_REDUCED = frozenset(
+    {Fault.TILT, Fault.ACCEL_STALE, Fault.ACCEL_STUCK, Fault.ACCEL_IMPLAUSIBLE}
+)
 # The inputs whose rejection runs are told apart from silence (the two E2E-burst faults).
 _BURST_MESSAGES = ("Joystick", "WheelEncoders")
 # Latching faults are judged on the stick being neutral, but a stick seen neutral only for a
@@ -203,6 +206,10 @@ class DaemonState:
     # ACCEL_STUCK: the last raw reading and the time of the first frame that carried it.
     accel_last_xyz: tuple[float, float, float] | None = None
     accel_same_since_us: int | None = None
+    # ACCEL_IMPLAUSIBLE: the last frame with an axis at full scale, and since when the filtered,
+    # compensated specific force has been off g.
+    accel_saturated_t_us: int | None = None
+    accel_off_g_since_us: int | None = None
     # The chair's own specific force through the tilt filter: the slew-limited speed and its
     # low-pass (its derivative is (v - LP(v)) / tau), the low-passed v * omega; and the compensated
     # filtered accelerometer of the last tick at which it was fresh (judged while stale or stuck).
@@ -322,6 +329,14 @@ def _ingest_accel(state: DaemonState, xyz: tuple[float, float, float], t_us: int
     if xyz != state.accel_last_xyz:
         state.accel_last_xyz = xyz
         state.accel_same_since_us = t_us
+    if max(abs(a) for a in xyz) >= state.settings.monitor.accel_saturation_mps2:
+        # A clipped reading is known wrong: it is no sample of the specific force, so it stays
+        # out of the tilt filter (which would carry it for seconds after the sensor recovered,
+        # tilted 55 degrees if every axis clipped). The frame still counts as heard from:
+        # ACCEL_IMPLAUSIBLE, not ACCEL_STALE, names this.
+        state.accel_saturated_t_us = t_us
+        state.accel_t_us = t_us
+        return
     prev = state.accel_filtered
     if prev is None or state.accel_t_us is None or t_us <= state.accel_t_us:
         state.accel_filtered = xyz if prev is None else prev
@@ -443,6 +458,14 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
     )
     if accel_stale:
         active.add(Fault.ACCEL_STALE)
+    # Full scale on any axis, from the frame on and for the IMU's timeout after the last one
+    # (as the gyro's IMU_SATURATED): a clipped reading repeats because it is clipped, so it is
+    # this and not ACCEL_STUCK as well.
+    accel_saturated = (
+        not accel_stale
+        and state.accel_saturated_t_us is not None
+        and not _stale(now_us, state.accel_saturated_t_us, tm.imu_timeout_ms)
+    )
     # Stuck: frames keep coming, all three axes bit-identical. A silent accelerometer is
     # ACCEL_STALE only. Judged parked as well as moving: it is the sensor's noise, not motion,
     # that changes a reading (the simulated one's, 20 LSB of the DBC's 0.001 m/s^2, never
@@ -450,12 +473,17 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
     # the tilt must be right before it sets off (docs/faults.md: measurements, premise).
     accel_stuck = (
         not accel_stale
+        and not accel_saturated
         and state.accel_same_since_us is not None
         and now_us - state.accel_same_since_us > mon.accel_stuck_ms * 1e3
     )
     if accel_stuck:
         active.add(Fault.ACCEL_STUCK)
-    tilt = _tilt_compensated_deg(state, now_us, e, fresh=not (accel_stale or accel_stuck))
+    tilt, implausible = _tilt_compensated_deg(
+        state, now_us, e, usable=not (accel_stale or accel_stuck), saturated=accel_saturated
+    )
+    if implausible:
+        active.add(Fault.ACCEL_IMPLAUSIBLE)
     if tilt > mon.tilt_stop_deg:
         active.add(Fault.TILT_SEVERE)
     elif tilt > mon.tilt_reduce_deg:
@@ -691,24 +719,50 @@ def _own_specific_force(state: DaemonState, now_us: int, e: est.Estimate) -> tup
 
 
 def _tilt_compensated_deg(
-    state: DaemonState, now_us: int, e: est.Estimate, *, fresh: bool
-) -> float:
-    """Tilt of the filtered accelerometer with the chair's own specific force removed.
+    state: DaemonState, now_us: int, e: est.Estimate, *, usable: bool, saturated: bool
+) -> tuple[float, bool]:
+    """Tilt of the filtered accelerometer with the chair's own specific force removed, and
+    whether that reading is implausible (ACCEL_IMPLAUSIBLE).
 
     A fast bend while braking (1 m/s^2 lateral, 1.5 m/s^2 braking) is 10.4 degrees off vertical
     in the raw specific force, beyond monitor.tilt_reduce_deg: judged uncompensated it halved the
     speed in hard driving on level ground (docs/evaluation.md). Gravity, which is what a slope
-    changes, is left untouched. While the accelerometer is stale (ACCEL_STALE) or stuck
-    (ACCEL_STUCK) the value of its last fresh tick is judged: such a reading says nothing new
-    (and a stuck one, compensated by the chair's motion since, would drift into a tilt that is
-    not there), but a tilt it showed must not clear for want of data (a latched TILT_SEVERE
-    stays latched).
+    changes, is left untouched. While the accelerometer is stale (ACCEL_STALE), stuck
+    (ACCEL_STUCK) or implausible the value of its last judged tick is judged: such a reading
+    says nothing new (and a stuck one, compensated by the chair's motion since, would drift into
+    a tilt that is not there), but a tilt it showed must not clear for want of data (a latched
+    TILT_SEVERE stays latched).
+
+    Implausible: an axis at full scale (``saturated``, judged at ingest), or the compensated
+    vector's magnitude off g by more than ``monitor.accel_magnitude_tolerance_mps2`` for
+    ``monitor.accel_implausible_ms``. A slope only turns gravity, so on any slope |a| = g
+    (measured off by at most 0.012 m/s^2 in simulated driving, docs/faults.md); the
+    compensation can be wrong by at most its clamp (``_own_specific_force``), which the
+    tolerance exceeds, so no reading of gravity is ever taken for a sensor fault. Until the
+    window has run the reading is judged as it is: a deviation that does not last is a bump,
+    and one that comes with a tilt still stops the chair (fail-safe); only a reading that has
+    not been gravity for the whole window, or a clipped one, goes unjudged.
     """
+    mon = state.settings.monitor
     forward, lateral = _own_specific_force(state, now_us, e)
     a = state.accel_filtered
-    if fresh and a is not None:
-        state.accel_compensated = (a[0] - forward, a[1] - lateral, a[2])
-    return tilt_deg(state.accel_compensated)
+    off_g = False
+    if usable and not saturated and a is not None:
+        compensated = (a[0] - forward, a[1] - lateral, a[2])
+        magnitude = math.sqrt(sum(c * c for c in compensated))
+        # A NaN magnitude is not within the tolerance: off g (fail safe).
+        if abs(magnitude - GRAVITY_MPS2) <= mon.accel_magnitude_tolerance_mps2:
+            state.accel_off_g_since_us = None
+        else:
+            if state.accel_off_g_since_us is None:
+                state.accel_off_g_since_us = now_us
+            # Both ways, as _stale: a clock gone back must not hold the window open.
+            off_g = abs(now_us - state.accel_off_g_since_us) >= mon.accel_implausible_ms * 1e3
+        if not off_g:
+            state.accel_compensated = compensated
+    else:
+        state.accel_off_g_since_us = None
+    return tilt_deg(state.accel_compensated), saturated or off_g
 
 
 def _stop_step(state: DaemonState, dt_s: float, limits: Limits) -> GateResult:
@@ -883,6 +937,11 @@ def tick(state: DaemonState, inputs: TickInputs, now_us: int) -> TickOutput:
 
     status_due = False
     period_status_us = round(1e6 / s.timing.status_hz)
+    if state.next_status_us is not None and state.next_status_us - now_us > period_status_us:
+        # Never further ahead than one period unless the clock went back: left as it was, the
+        # heartbeat paused until the clock caught up (an hour back: an hour without
+        # AssistStatus; tests/test_status_heartbeat.py). Re-based: due at this tick.
+        state.next_status_us = None
     if state.next_status_us is None or now_us >= state.next_status_us:
         status_due = True
         base = now_us if state.next_status_us is None else state.next_status_us

@@ -178,11 +178,13 @@ def build_cases(cfg: Config) -> list[Case]:
         Case("accel-stuck@10", ("ACCEL_STUCK",), False, mon.accel_stuck_ms / 1e3 + next_frame,
              "ImuAccel frames keep coming with one frozen reading, the gyro reads on: tilt "
              "unjudged, speed scaled by tilt_reduce_scale, drives on", primary="ACCEL_STUCK"),
-        Case("imu-saturated@10", ("IMU_SATURATED", "TILT_SEVERE"), True, next_frame,
-             "every IMU axis at full scale: the gyro is distrusted (degrading), and the "
-             "saturated accelerometer reads as a 55 deg tilt, so the tilt monitor stops the "
-             "chair (fail-safe: there is no separate accelerometer plausibility check)",
-             allowed=("TILT", "IMU_DISAGREE"), primary="IMU_SATURATED"),
+        Case("imu-saturated@10", ("IMU_SATURATED", "ACCEL_IMPLAUSIBLE"), False, next_frame,
+             "every IMU axis at full scale: the gyro is distrusted (odometry-only heading), and "
+             "the accelerometer, which read as a 55 deg tilt (|a| = 55 m/s^2: no gravity), is "
+             "ACCEL_IMPLAUSIBLE from its first clipped frame: tilt unjudged, speed scaled by "
+             "tilt_reduce_scale, drives on; no TILT, no TILT_SEVERE",
+             allowed=("IMU_DISAGREE",), primary="IMU_SATURATED",
+             code_bounds=(("ACCEL_IMPLAUSIBLE", next_frame),)),
         Case("encoder-jump@10", ("ENCODER_IMPLAUSIBLE",), True, next_frame,
              "left angle leaps 1.5 rad: latching stop", primary="ENCODER_IMPLAUSIBLE"),
         Case("gyro-bias-step@10", ("IMU_DISAGREE",), False,
@@ -656,6 +658,11 @@ def render_matrix(verdicts: list[Verdict], cfg: Config) -> str:
         "- An accelerometer whose frames keep coming with one frozen reading (`accel-stuck`,"
         " `imu-stuck`) raises ACCEL_STUCK, with the same reduced speed; it is judged only while"
         " frames come, so a silent one (`accel-dropout`, `imu-dropout`) is ACCEL_STALE alone.",
+        "- An accelerometer reading that cannot be gravity (an axis at full scale, `imu-saturated`;"
+        " or its filtered magnitude, the chair's own acceleration removed, off g beyond"
+        " `monitor.accel_magnitude_tolerance_mps2` for `monitor.accel_implausible_ms`) raises"
+        " ACCEL_IMPLAUSIBLE, with the same reduced speed, instead of reading as a 55 deg tilt;"
+        " a slope never changes |g|, so a real tilt is still judged (and stops the chair).",
         "- A fault of the brake kind (YAW_RATE_MISMATCH) stops with Enable = 0 at once: its"
         " deadline is the motor controller's brake, |v| / brake_decel + 3 tau + one tick.",
         f"- `motor-mismatch-both` is injected at {STRAIGHT_S:g} s, on the route's straight, so"
@@ -768,16 +775,21 @@ HAZARDS = (
         "tip-over",
         "lateral acceleration |v omega| bounded by slowing along the same arc; tilt (the "
         "chair's own acceleration removed) beyond 8 deg halves the speed, beyond 15 deg a "
-        "latching stop; an accelerometer stale or silent since start-up (ACCEL_STALE), or "
-        "stuck on one reading (ACCEL_STUCK), halves the speed as a tilt would",
+        "latching stop; an accelerometer stale or silent since start-up (ACCEL_STALE), "
+        "stuck on one reading (ACCEL_STUCK), or reading what cannot be gravity (an axis at "
+        "full scale, or |a| off g: ACCEL_IMPLAUSIBLE), halves the speed as a tilt would",
         "`limits.max_lateral_accel_mps2` 1.0; `monitor.tilt_reduce_deg` 8, `tilt_stop_deg` 15, "
-        "`tilt_reduce_scale` 0.5; `timing.imu_timeout_ms` 100; `monitor.accel_stuck_ms` 500",
+        "`tilt_reduce_scale` 0.5; `timing.imu_timeout_ms` 100; `monitor.accel_stuck_ms` 500, "
+        "`accel_saturation_mps2` 30, `accel_magnitude_tolerance_mps2` 2.0 for "
+        "`accel_implausible_ms` 500",
         (
             "test_safety.py::test_lateral_acceleration_slows_down_along_the_same_arc",
             "test_monitor_tilt.py::test_hard_braking_in_a_bend_on_level_ground_is_not_a_tilt",
             "test_monitor_tilt.py::test_a_slope_is_a_tilt_at_standstill_and_on_the_move",
             "test_monitor_accel.py::"
             "test_a_stuck_accelerometer_hides_a_slope_that_the_reduced_speed_already_covers",
+            "test_monitor_accel_plausible.py::"
+            "test_a_real_severe_tilt_still_stops_and_saturation_does_not_clear_it",
             "test_fault_matrix.py::test_fault_case",
         ),
         "- (stability is ISO 7176-1 and -2, tested on the real chair)",
@@ -945,7 +957,9 @@ def _evidence(h: Hazard, verdicts: list[Verdict]) -> str:
         )
     if h.name == "tip-over":
         lat = _beyond(verdicts, "max_lateral_accel_mps2", lim.max_lateral_accel_mps2, "m/s^2")
-        tilt = _passing(_cases(verdicts, "tilt", "tilt-severe", "accel-dropout", "accel-stuck"))
+        tilt = _passing(
+            _cases(verdicts, "tilt", "tilt-severe", "accel-dropout", "accel-stuck", "imu-saturated")
+        )
         return f"true lateral acceleration {lat}; tilt: {tilt}"
     if h.name == "loss of control on a slope":
         return _passing(

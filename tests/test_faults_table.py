@@ -71,3 +71,15 @@ def test_a_stuck_accelerometer_is_its_own_degrading_row_with_the_tilt_reaction()
     assert set(stuck.injected_by).isdisjoint(stale.injected_by)
     assert "imu-stuck" in TABLE[Fault.IMU_STUCK].injected_by
     assert "accel-stuck" not in TABLE[Fault.IMU_STUCK].injected_by, "the gyro reads on"
+
+
+def test_an_implausible_accelerometer_is_its_own_degrading_row_named_by_the_saturated_imu() -> None:
+    implausible = TABLE[Fault.ACCEL_IMPLAUSIBLE]
+    assert implausible.bit == 25 and Fault.ACCEL_IMPLAUSIBLE in DEGRADING
+    for key in ("accel_saturation_mps2", "accel_magnitude_tolerance_mps2", "accel_implausible_ms"):
+        assert f"monitor.{key}" in implausible.meaning, key
+    assert "monitor.tilt_reduce_scale" in implausible.response and "clears" in implausible.response
+    # A saturated IMU is this row (and IMU_SATURATED for the gyro), no longer TILT_SEVERE.
+    assert implausible.injected_by == ("imu-saturated",)
+    assert "imu-saturated" in TABLE[Fault.IMU_SATURATED].injected_by
+    assert "imu-saturated" not in TABLE[Fault.TILT_SEVERE].injected_by

@@ -61,6 +61,14 @@ def test_override_on_top_of_preset() -> None:
         ("profiles.active=5", "profiles.active", "there are 2 profiles"),
         ("limits.stop_decel_mps2=2.0", "limits", "stop_decel_mps2"),
         ("monitor.tilt_reduce_deg=20", "monitor.tilt_reduce_deg", "must be below"),
+        # ACCEL_IMPLAUSIBLE's tolerance must exceed what the tilt compensation can be off,
+        # also when a limit is raised (else real gravity could be taken for a sensor fault).
+        (
+            "monitor.accel_magnitude_tolerance_mps2=1.5",
+            "monitor.accel_magnitude_tolerance_mps2",
+            "must exceed 1.8",
+        ),
+        ("limits.max_linear_decel_mps2=2.0", "monitor.accel_magnitude_tolerance_mps2", "2.24"),
     ],
 )
 def test_refusals_name_the_key(override: str, key: str, fragment: str) -> None:
