@@ -63,7 +63,7 @@ class BaselineDaemon(can.Listener):
         self.period_s = 1.0 / cfg.timing.tick_hz
         self.lock = threading.Lock()
         self.pending: list[Decoded | Rejected] = []
-        self.counters = CounterChecker(cfg.timing.max_counter_gap)
+        self.counters = CounterChecker(cfg.timing.max_counter_gap, cfg.timing.counter_sync_steps)
         self.tx_counters: dict[str, int] = {}
         self.ticks = 0
         self.send_errors = 0
@@ -101,7 +101,8 @@ class BaselineDaemon(can.Listener):
         check = self.counters.check(message.name, values["Counter"])
         if check.status == CounterStatus.REPEATED:
             return Rejected(RejectReason.REPEATED_COUNTER, arb, t_us, "", message.name)
-        if check.status == CounterStatus.WRONG_SEQUENCE:
+        # SYNC is a protocol rule both daemons apply (config/whill.dbc), not a baseline tuning.
+        if check.status in (CounterStatus.WRONG_SEQUENCE, CounterStatus.SYNC):
             return Rejected(RejectReason.WRONG_SEQUENCE, arb, t_us, "", message.name)
         for signal in message.signals:
             value = values[signal.name]

@@ -83,6 +83,7 @@ timing:
   chair_status_timeout_ms: 300.0  # ChairStatus older than this: latching stop; [100, 2000] ms
   watchdog_late_ms: 250.0  # no systemd WATCHDOG=1 ping while any tick has been later than this; [20, 5000] ms
   max_counter_gap: 3  # largest E2E counter step accepted (step-1 frames counted as lost); [1, 14]
+  counter_sync_steps: 1  # after an E2E wrong sequence the next good frame becomes the reference, rejected, and frames are accepted again only once this many consecutive counter steps of 1..max_counter_gap follow it (a jumping counter gets no frame through); each step costs one frame period of recovery, and at most 4 keep the shortest such burst (max_counter_gap lost frames) under the 100 ms input timeouts at 100 Hz; [1, 4] steps
 
 monitor:
   motor_mismatch_radps: 2.0  # measured wheel speed further than this from the command counts as not following; [0.2, 20] rad/s

@@ -77,7 +77,10 @@ class DaemonCore:
         self.codec = codec if codec is not None else Codec.from_dbc()
         self.settings = settings
         self.receiver = Receiver(
-            self.codec, accept=CHAIR_MESSAGES, max_gap=settings.timing.max_counter_gap
+            self.codec,
+            accept=CHAIR_MESSAGES,
+            max_gap=settings.timing.max_counter_gap,
+            sync_steps=settings.timing.counter_sync_steps,
         )
         self.transmitter = Transmitter(self.codec)
         self.state: DaemonState = initial_state(settings)

@@ -95,9 +95,6 @@ _BRAKE = (
     "clears once the wheels stand still and the stick is seen in neutral"
 )
 _E2E = ("bad-crc", "repeated-counter", "wrong-sequence", "wrong-dlc", "out-of-range")
-# The E2E kinds that make an input stale: the receiver re-references on the frame after a wrong
-# sequence, so `wrong-sequence` lets every second frame through and never makes one stale.
-_E2E_STALE = tuple(c for c in _E2E if c != "wrong-sequence")
 
 TABLE: dict[Fault, FaultInfo] = {
     Fault.STARTUP_NOT_NEUTRAL: FaultInfo(
@@ -135,14 +132,14 @@ TABLE: dict[Fault, FaultInfo] = {
         Kind.LATCHING,
         "Joystick frames rejected (CRC, counter, DLC, range) for longer than its timeout",
         _STOP,
-        tuple(f"{c}:Joystick" for c in _E2E_STALE),
+        tuple(f"{c}:Joystick" for c in _E2E),
     ),
     Fault.ENCODER_E2E_BURST: FaultInfo(
         5,
         Kind.LATCHING,
         "WheelEncoders frames rejected for longer than its timeout",
         _STOP,
-        tuple(f"{c}:WheelEncoders" for c in _E2E_STALE),
+        tuple(f"{c}:WheelEncoders" for c in _E2E),
     ),
     Fault.MOTOR_MISMATCH: FaultInfo(
         6,
@@ -165,7 +162,7 @@ TABLE: dict[Fault, FaultInfo] = {
         Kind.LATCHING,
         "no valid ChairStatus for timing.chair_status_timeout_ms",
         _STOP,
-        ("chair-status-dropout", *(f"{c}:ChairStatus" for c in _E2E_STALE)),
+        ("chair-status-dropout", *(f"{c}:ChairStatus" for c in _E2E)),
     ),
     Fault.CHAIR_SAFE_STATE: FaultInfo(
         9,
@@ -211,7 +208,7 @@ TABLE: dict[Fault, FaultInfo] = {
         Kind.DEGRADING,
         "no valid ImuGyro for timing.imu_timeout_ms (or none since start-up)",
         "odometry-only heading, heading hold off",
-        ("imu-dropout", *(f"{c}:ImuGyro" for c in _E2E_STALE)),
+        ("imu-dropout", *(f"{c}:ImuGyro" for c in _E2E)),
     ),
     Fault.IMU_STUCK: FaultInfo(
         17,
@@ -260,7 +257,7 @@ TABLE: dict[Fault, FaultInfo] = {
         Kind.DEGRADING,
         "no valid ImuAccel for timing.imu_timeout_ms (or none since start-up): tilt unjudged",
         "speed scaled by monitor.tilt_reduce_scale, as for TILT",
-        ("accel-dropout", "imu-dropout", *(f"{c}:ImuAccel" for c in _E2E_STALE)),
+        ("accel-dropout", "imu-dropout", *(f"{c}:ImuAccel" for c in _E2E)),
     ),
     Fault.ACCEL_STUCK: FaultInfo(
         24,

@@ -42,6 +42,19 @@ class Timing:
     max_counter_gap: int = param(
         3, lo=1, hi=14, doc="largest E2E counter step accepted (step-1 frames counted as lost)"
     )
+    counter_sync_steps: int = param(
+        1,
+        unit="steps",
+        lo=1,
+        hi=4,
+        doc=(
+            "after an E2E wrong sequence the next good frame becomes the reference, rejected, and "
+            "frames are accepted again only once this many consecutive counter steps of "
+            "1..max_counter_gap follow it (a jumping counter gets no frame through); each step "
+            "costs one frame period of recovery, and at most 4 keep the shortest such burst "
+            "(max_counter_gap lost frames) under the 100 ms input timeouts at 100 Hz"
+        ),
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,8 +18,9 @@ Two decode paths give the same values:
 
 Receiving (``Receiver.receive``) checks, in this order, each failure with its own counted
 ``RejectReason``: error/remote/extended frame, unknown identifier, identifier not accepted by
-this receiver, DLC, CRC, alive counter (repeated, wrong sequence; lost frames counted), signal
-ranges (the DBC's [min|max]) and redundant channels (a signal ``XInv`` must be ``-X`` within one
+this receiver, DLC, CRC, alive counter (repeated, wrong sequence and the ``sync_steps`` good
+frames that re-confirm the sequence after one; lost frames counted), signal ranges (the
+DBC's [min|max]) and redundant channels (a signal ``XInv`` must be ``-X`` within one
 count). The counter is checked before the content: a frame with a good CRC really was the next
 one its sender sent, so it moves the reference even if its content is then rejected.
 
@@ -58,11 +59,13 @@ from drivers.e2e import (
     CRC8_J1850_TABLE,
     CRC8_J1850_XOR_OUT,
     DEFAULT_MAX_GAP,
+    DEFAULT_SYNC_STEPS,
     PAYLOAD_CRC_BYTES,
     CounterChecker,
     CounterStatus,
     id_register,
     validate_max_gap,
+    validate_sync_steps,
 )
 
 COUNTER_SIGNAL = "Counter"
@@ -93,6 +96,8 @@ class RejectReason(enum.StrEnum):
     BAD_CRC = "bad-crc"
     REPEATED_COUNTER = "repeated-counter"
     WRONG_SEQUENCE = "wrong-sequence"
+    """A counter step beyond max_gap, and the good frames after it until the sequence is
+    confirmed again (``CounterStatus.SYNC``, detail ``re-synchronising``)."""
     OUT_OF_RANGE = "out-of-range"
     CHANNEL_MISMATCH = "channel-mismatch"
 
@@ -954,7 +959,8 @@ class MessageStats:
     lost: int = 0
     """Frames inferred missing from counter steps of 2..max_gap."""
     references: int = 0
-    """Frames that set a fresh counter reference (start, reset, after a wrong sequence)."""
+    """Frames that set a fresh counter reference: at start or reset (accepted) and after a wrong
+    sequence (rejected while the sequence is re-confirmed)."""
     rejected: dict[RejectReason, int] = field(
         default_factory=lambda: dict.fromkeys(RejectReason, 0)
     )
@@ -997,6 +1003,7 @@ class Receiver:
         accept: Iterable[str] | None = None,
         *,
         max_gap: int = DEFAULT_MAX_GAP,
+        sync_steps: int = DEFAULT_SYNC_STEPS,
     ) -> None:
         names = codec.names() if accept is None else tuple(accept)
         unknown = [n for n in names if n not in codec.layouts]
@@ -1005,7 +1012,7 @@ class Receiver:
         self._codec = codec
         self._by_id = codec.by_id
         self._accepted: frozenset[int] = frozenset(codec.layouts[n].arbitration_id for n in names)
-        self._checker = CounterChecker(validate_max_gap(max_gap))
+        self._checker = CounterChecker(validate_max_gap(max_gap), validate_sync_steps(sync_steps))
         self.stats = ReceiverStats(messages={n: MessageStats() for n in codec.layouts})
 
     @property
@@ -1057,6 +1064,15 @@ class Receiver:
             )
             return self._reject(
                 Rejected(reason, arbitration_id, t_us, f"counter {counter}", layout.name)
+            )
+        elif status is CounterStatus.SYNC:
+            if check.new_reference:
+                message_stats.references += 1
+            # Counted under the wrong sequence that caused it: the RejectReason set (and the
+            # simulated chair's FrameFault values that mirror it) stays as it was.
+            detail = f"counter {counter} (re-synchronising)"
+            return self._reject(
+                Rejected(RejectReason.WRONG_SEQUENCE, arbitration_id, t_us, detail, layout.name)
             )
         elif status is CounterStatus.INITIAL:
             message_stats.references += 1

@@ -11,8 +11,16 @@ implementations can interoperate:
   message (``TxCounters``).
 - Receiver (``CounterChecker``): a step of 1 is fine; a step of 2..max_gap is fine with
   step - 1 frames counted as lost; a step of 0 is a repeated frame and a larger step a wrong
-  sequence, both rejected. After a wrong sequence the next frame (that already passed its CRC)
-  becomes the new reference, as does the first frame after start or after ``reset``.
+  sequence, both rejected. The first frame after start or after ``reset`` becomes the reference
+  and is accepted (``INITIAL``). After a wrong sequence the next frame (that already passed its
+  CRC) becomes the new reference but is rejected, and so are the frames after it until
+  ``sync_steps`` consecutive steps of 1..max_gap have confirmed the sequence: the frame that
+  completes the last of them is the first accepted again (``SYNC``, after AUTOSAR E2E's sync
+  counter). Otherwise a sender whose counter keeps jumping would get every second frame through.
+  A repeated frame does not start a re-synchronisation: it leaves the reference where it was, so
+  nothing repeated is ever accepted, and the benign CAN double reception (an error in the last
+  bit of end-of-frame makes the sender retransmit a frame some receivers already took) must not
+  cost the good frame after it.
 
 Everything here is pure: no clock, no I/O.
 """
@@ -29,6 +37,11 @@ CRC8_J1850_XOR_OUT = 0xFF
 
 COUNTER_MODULO = 16
 DEFAULT_MAX_GAP = 3
+DEFAULT_SYNC_STEPS = 1
+"""One confirming step is the least that stops every second frame of a jumping counter: with it
+a lost burst beyond max_gap costs the receiver two good frames (the wrong sequence and the new
+reference), 20 ms at 100 Hz, one more than without re-synchronisation."""
+MAX_SYNC_STEPS = COUNTER_MODULO - 1
 PAYLOAD_CRC_BYTES = 7
 """The CRC covers payload bytes 0-6; byte 7 carries it."""
 
@@ -91,11 +104,14 @@ class CounterStatus(enum.StrEnum):
     """Outcome of one counter check (names after AUTOSAR E2E's statuses)."""
 
     INITIAL = "initial"
-    """First frame after start, reset or a wrong sequence: it sets the reference."""
+    """First frame after start or reset: it sets the reference and is accepted."""
     OK = "ok"
     OK_SOME_LOST = "ok-some-lost"
     REPEATED = "repeated"
     WRONG_SEQUENCE = "wrong-sequence"
+    SYNC = "sync"
+    """A good frame while re-synchronising after a wrong sequence: it sets or advances the
+    reference but is not accepted (the one that completes ``sync_steps`` is OK/OK_SOME_LOST)."""
 
     @property
     def accepted(self) -> bool:
@@ -107,12 +123,16 @@ class CounterCheck:
     status: CounterStatus
     lost: int = 0
     """Frames lost just before this one (step - 1), for OK_SOME_LOST."""
+    new_reference: bool = False
+    """This frame set a fresh reference (INITIAL, or the first SYNC after a wrong sequence)."""
 
 
-_INITIAL = CounterCheck(CounterStatus.INITIAL)
+_INITIAL = CounterCheck(CounterStatus.INITIAL, new_reference=True)
 _OK = CounterCheck(CounterStatus.OK)
 _REPEATED = CounterCheck(CounterStatus.REPEATED)
 _WRONG = CounterCheck(CounterStatus.WRONG_SEQUENCE)
+_SYNC_REFERENCE = CounterCheck(CounterStatus.SYNC, new_reference=True)
+_SYNC = CounterCheck(CounterStatus.SYNC)
 
 
 def validate_max_gap(max_gap: int) -> int:
@@ -124,6 +144,15 @@ def validate_max_gap(max_gap: int) -> int:
     return max_gap
 
 
+def validate_sync_steps(sync_steps: int) -> int:
+    """At least one step, or a jumping counter gets every second frame through again."""
+    if isinstance(sync_steps, bool) or not isinstance(sync_steps, int):
+        raise TypeError(f"sync_steps must be an int, got {sync_steps!r}")
+    if not 1 <= sync_steps <= MAX_SYNC_STEPS:
+        raise ValueError(f"sync_steps must be within [1, {MAX_SYNC_STEPS}], got {sync_steps}")
+    return sync_steps
+
+
 class CounterChecker:
     """Receiver side of the alive counter, one reference per message key.
 
@@ -131,42 +160,64 @@ class CounterChecker:
     nor clear the reference.
     """
 
-    __slots__ = ("_last", "max_gap")
+    __slots__ = ("_last", "_sync", "max_gap", "sync_steps")
 
-    def __init__(self, max_gap: int = DEFAULT_MAX_GAP) -> None:
+    def __init__(
+        self, max_gap: int = DEFAULT_MAX_GAP, sync_steps: int = DEFAULT_SYNC_STEPS
+    ) -> None:
         self.max_gap = validate_max_gap(max_gap)
+        self.sync_steps = validate_sync_steps(sync_steps)
         self._last: dict[Hashable, int] = {}
+        self._sync: dict[Hashable, int] = {}
+        """Keys re-synchronising after a wrong sequence: steps still to confirm."""
 
     def check(self, key: Hashable, counter: int) -> CounterCheck:
         counter &= COUNTER_MODULO - 1
         last = self._last.get(key)
+        sync = self._sync
         if last is None:
             self._last[key] = counter
-            return _INITIAL
+            return _SYNC_REFERENCE if key in sync else _INITIAL
         step = (counter - last) % COUNTER_MODULO
-        if step == 1:
-            self._last[key] = counter
-            return _OK
         if step == 0:
-            # The reference stays: the next genuine frame still steps by one from it.
+            # The reference stays (and a re-synchronisation's progress with it): the next
+            # genuine frame still steps by one from it.
             return _REPEATED
-        if step <= self.max_gap:
-            self._last[key] = counter
-            return CounterCheck(CounterStatus.OK_SOME_LOST, step - 1)
-        # Cleared, so the next good frame resynchronises (e.g. the sender rebooted).
-        del self._last[key]
-        return _WRONG
+        if step > self.max_gap:
+            # Cleared, so the next good frame re-references (e.g. the sender rebooted); it is
+            # not accepted until the sequence has been confirmed from it.
+            del self._last[key]
+            sync[key] = self.sync_steps
+            return _WRONG
+        self._last[key] = counter
+        if sync:  # empty unless some sender's counter jumped: one test on the common path
+            remaining = sync.get(key)
+            if remaining is not None:
+                if remaining > 1:
+                    sync[key] = remaining - 1
+                    return _SYNC
+                del sync[key]
+        return _OK if step == 1 else CounterCheck(CounterStatus.OK_SOME_LOST, step - 1)
 
     def reset(self, key: Hashable | None = None) -> None:
-        """Forget the reference of one message (e.g. its sender rebooted), or of all."""
+        """Forget the reference of one message (e.g. its sender rebooted), or of all.
+
+        Also ends a re-synchronisation: the next frame is INITIAL and accepted.
+        """
         if key is None:
             self._last.clear()
+            self._sync.clear()
         else:
             self._last.pop(key, None)
+            self._sync.pop(key, None)
 
     def reference(self, key: Hashable) -> int | None:
-        """The last accepted counter of ``key``, or None while waiting for a reference."""
+        """The counter reference of ``key`` (also while re-synchronising), or None without one."""
         return self._last.get(key)
+
+    def synchronising(self, key: Hashable) -> bool:
+        """True from a wrong sequence of ``key`` until a frame of it is accepted again."""
+        return key in self._sync
 
 
 class TxCounters:
@@ -200,6 +251,8 @@ __all__ = [
     "CRC8_J1850_TABLE",
     "CRC8_J1850_XOR_OUT",
     "DEFAULT_MAX_GAP",
+    "DEFAULT_SYNC_STEPS",
+    "MAX_SYNC_STEPS",
     "CounterCheck",
     "CounterChecker",
     "CounterStatus",
@@ -210,4 +263,5 @@ __all__ = [
     "id_bytes",
     "id_register",
     "validate_max_gap",
+    "validate_sync_steps",
 ]

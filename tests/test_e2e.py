@@ -9,8 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from daemon.sections import Timing
 from drivers.codec import Codec, Decoded, Receiver, Rejected, RejectReason, Transmitter
 from drivers.e2e import (
+    DEFAULT_SYNC_STEPS,
     CounterChecker,
     CounterStatus,
     TxCounters,
@@ -109,9 +111,13 @@ def test_counter_steps() -> None:
     step3 = checker.check("m", 11)
     assert (step3.status, step3.lost) == (CounterStatus.OK_SOME_LOST, 2)
     assert checker.check("m", 15).status is CounterStatus.WRONG_SEQUENCE  # step 4
-    assert checker.reference("m") is None
-    assert checker.check("m", 2).status is CounterStatus.INITIAL  # resynchronised
-    assert checker.check("m", 3).status is CounterStatus.OK
+    assert checker.reference("m") is None and checker.synchronising("m")
+    resync = checker.check("m", 2)  # the new reference, whatever its counter: not accepted
+    assert (resync.status, resync.new_reference) == (CounterStatus.SYNC, True)
+    assert not resync.status.accepted and checker.reference("m") == 2
+    assert checker.check("m", 3).status is CounterStatus.OK  # one confirmed step (default)
+    assert not checker.synchronising("m")
+    assert checker.check("m", 4).status is CounterStatus.OK
 
 
 def test_counter_wraps_and_keys_are_independent() -> None:
@@ -130,8 +136,126 @@ def test_counter_reset() -> None:
     checker.reset("a")
     assert checker.check("a", 9).status is CounterStatus.INITIAL
     assert checker.check("b", 9).status is CounterStatus.WRONG_SEQUENCE
-    checker.reset()
+    checker.reset()  # a reset also ends b's re-synchronisation: the sender is known new
     assert checker.check("a", 0).status is CounterStatus.INITIAL
+    assert checker.check("b", 0).status is CounterStatus.INITIAL
+
+
+def test_the_sync_default_is_the_configured_one() -> None:
+    assert Timing().counter_sync_steps == DEFAULT_SYNC_STEPS == CounterChecker().sync_steps
+
+
+def statuses(checker: CounterChecker, counters: list[int]) -> list[CounterStatus]:
+    return [checker.check("m", c % 16).status for c in counters]
+
+
+@pytest.mark.parametrize("sync_steps", [1, 2, 3])
+@pytest.mark.parametrize("jump", [4, 5, 8, 15])
+def test_a_counter_that_always_jumps_gets_no_frame_through(sync_steps: int, jump: int) -> None:
+    """Formerly the frame after each wrong sequence was the new reference and accepted, so such
+    a sender got every second frame through (docs/safety.md's open point)."""
+    checker = CounterChecker(max_gap=3, sync_steps=sync_steps)
+    got = statuses(checker, [jump * i for i in range(200)])
+    assert got[0] is CounterStatus.INITIAL
+    assert not any(s.accepted for s in got[1:])
+    assert set(got[1:]) == {CounterStatus.WRONG_SEQUENCE, CounterStatus.SYNC}
+
+
+@pytest.mark.parametrize("sync_steps", [1, 2, 3])
+@pytest.mark.parametrize("pattern", [(1, 5), (5, 1), (2, 5), (1, 4), (3, 9)])
+def test_alternating_good_and_jumping_steps_get_no_frame_through(
+    sync_steps: int, pattern: tuple[int, int]
+) -> None:
+    """A sender whose counter jumps every second frame: each good step lands on the frame that
+    re-references, which is never accepted."""
+    checker = CounterChecker(max_gap=3, sync_steps=sync_steps)
+    counters = list(itertools.accumulate(itertools.islice(itertools.cycle(pattern), 200)))
+    got = statuses(checker, [0, *counters])
+    # Before the first jump the sequence is still good; from it on nothing is accepted.
+    first_jump = next(i for i, s in enumerate(got) if s is CounterStatus.WRONG_SEQUENCE)
+    assert first_jump <= 2
+    assert not any(s.accepted for s in got[first_jump:])
+
+
+@pytest.mark.parametrize("sync_steps", [1, 2, 3, 4])
+def test_a_jump_every_k_frames_lets_through_only_what_follows_the_confirmation(
+    sync_steps: int,
+) -> None:
+    """Period k: one jump, then k-1 steps of one. The jump's successor re-references, then
+    sync_steps confirming steps, so k - 1 - sync_steps frames of each period get through."""
+    for period in range(2, 9):
+        checker = CounterChecker(max_gap=3, sync_steps=sync_steps)
+        steps = ([7] + [1] * (period - 1)) * 20
+        got = statuses(checker, [0, *itertools.accumulate(steps)])[1 + period :]
+        accepted = sum(s.accepted for s in got)
+        assert accepted == max(0, period - 1 - sync_steps) * (len(got) // period), period
+
+
+@pytest.mark.parametrize("sync_steps", [1, 2, 3, 4])
+@pytest.mark.parametrize("lost", [3, 4, 7, 10, 14])
+def test_a_lost_burst_beyond_the_gap_recovers_after_sync_steps_more_frames(
+    sync_steps: int, lost: int
+) -> None:
+    """A healthy sender, `lost` frames in a row missing (a step of lost + 1 > max_gap 3): the
+    first frame back is the wrong sequence, the next the reference, then sync_steps confirming
+    frames; the last of them is accepted. At 100 Hz: (sync_steps + 1) * 10 ms after the first
+    frame back, 20 ms with the default (it was 10 ms when the reference was accepted)."""
+    checker = CounterChecker(max_gap=3, sync_steps=sync_steps)
+    assert statuses(checker, list(range(10))).count(CounterStatus.OK) == 9
+    back = 10 + lost
+    got = statuses(checker, list(range(back, back + 10)))
+    assert got[0] is CounterStatus.WRONG_SEQUENCE
+    assert got[1 : 1 + sync_steps] == [CounterStatus.SYNC] * sync_steps
+    assert got[1 + sync_steps :] == [CounterStatus.OK] * (9 - sync_steps)
+
+
+def test_sync_steps_may_lose_frames_within_the_gap() -> None:
+    """A confirming step is any step the steady-state rule accepts (1..max_gap): on a lossy bus
+    recovery stays bounded; a step beyond the gap while re-synchronising starts over."""
+    checker = CounterChecker(max_gap=3, sync_steps=2)
+    assert statuses(checker, [0, 9, 4, 6, 7]) == [
+        CounterStatus.INITIAL,
+        CounterStatus.WRONG_SEQUENCE,
+        CounterStatus.SYNC,  # reference 4
+        CounterStatus.SYNC,  # +2, one lost: first confirmation
+        CounterStatus.OK,  # second confirmation: accepted
+    ]
+    result = checker.check("m", 10)
+    assert (result.status, result.lost) == (CounterStatus.OK_SOME_LOST, 2)
+    again = CounterChecker(max_gap=3, sync_steps=2)
+    assert statuses(again, [0, 9, 4, 5, 12, 13, 14, 15]) == [
+        CounterStatus.INITIAL,
+        CounterStatus.WRONG_SEQUENCE,
+        CounterStatus.SYNC,
+        CounterStatus.SYNC,
+        CounterStatus.WRONG_SEQUENCE,  # 5 -> 12 during sync: the confirmation starts over
+        CounterStatus.SYNC,
+        CounterStatus.SYNC,
+        CounterStatus.OK,
+    ]
+
+
+def test_a_repeat_neither_starts_nor_advances_a_resynchronisation() -> None:
+    """A repeated frame keeps the reference, so nothing repeated is accepted, and the CAN double
+    reception of a good frame (error in the last end-of-frame bit) costs no good frame after it."""
+    checker = CounterChecker(max_gap=3, sync_steps=1)
+    assert statuses(checker, [0, 1, 1, 2, 2, 2, 3]) == [
+        CounterStatus.INITIAL,
+        CounterStatus.OK,
+        CounterStatus.REPEATED,
+        CounterStatus.OK,
+        CounterStatus.REPEATED,
+        CounterStatus.REPEATED,
+        CounterStatus.OK,
+    ]
+    assert statuses(checker, [10, 11, 11, 12]) == [
+        CounterStatus.WRONG_SEQUENCE,
+        CounterStatus.SYNC,
+        CounterStatus.REPEATED,  # not a confirming step, and the sync goes on from 11
+        CounterStatus.OK,
+    ]
+    stuck = CounterChecker()
+    assert statuses(stuck, [6] * 50)[1:] == [CounterStatus.REPEATED] * 49
 
 
 @given(st.integers(0, 15), st.integers(0, 15), st.integers(1, 15))
@@ -154,6 +278,14 @@ def test_counter_classification_matches_the_rule(first: int, second: int, max_ga
 def test_max_gap_bounds(bad: int) -> None:
     with pytest.raises(ValueError):
         CounterChecker(max_gap=bad)
+
+
+@pytest.mark.parametrize("bad", [0, 16, -1])
+def test_sync_steps_bounds(bad: int) -> None:
+    with pytest.raises(ValueError):
+        CounterChecker(sync_steps=bad)
+    with pytest.raises(TypeError):
+        CounterChecker(sync_steps=True)
 
 
 def test_tx_counters() -> None:
@@ -239,12 +371,54 @@ def test_wrong_sequence_then_resynchronisation(codec: Codec) -> None:
     assert isinstance(rx.receive(0x100, codec.encode("Joystick", JOY, 0), 0), Decoded)
     jump = rx.receive(0x100, codec.encode("Joystick", JOY, 4), 1)
     assert isinstance(jump, Rejected) and jump.reason is RejectReason.WRONG_SEQUENCE
-    # The next frame with a good CRC is the new reference, whatever its counter.
+    # The next frame with a good CRC is the new reference, whatever its counter, but it is
+    # rejected (counted under the wrong sequence) until a step from it confirms the sequence.
     resync = rx.receive(0x100, codec.encode("Joystick", JOY, 11), 2)
-    assert isinstance(resync, Decoded) and resync.lost == 0
-    assert isinstance(rx.receive(0x100, codec.encode("Joystick", JOY, 12), 3), Decoded)
+    assert isinstance(resync, Rejected) and resync.reason is RejectReason.WRONG_SEQUENCE
+    assert "re-synchronising" in resync.detail
+    confirmed = rx.receive(0x100, codec.encode("Joystick", JOY, 13), 3)
+    assert isinstance(confirmed, Decoded) and confirmed.lost == 1
+    assert isinstance(rx.receive(0x100, codec.encode("Joystick", JOY, 14), 4), Decoded)
     stats = rx.stats.messages["Joystick"]
-    assert (stats.accepted, stats.references, stats.lost) == (3, 2, 0)
+    assert (stats.accepted, stats.references, stats.lost) == (3, 2, 1)
+    assert stats.rejected[RejectReason.WRONG_SEQUENCE] == 2
+
+
+@pytest.mark.parametrize("sync_steps", [1, 2])
+def test_receiver_passes_nothing_of_a_jumping_sender(codec: Codec, sync_steps: int) -> None:
+    rx = Receiver(codec, max_gap=3, sync_steps=sync_steps)
+    results = [rx.receive(0x100, codec.encode("Joystick", JOY, 5 * i % 16), i) for i in range(100)]
+    assert isinstance(results[0], Decoded)
+    assert all(isinstance(r, Rejected) for r in results[1:])
+    assert rx.stats.rejected[RejectReason.WRONG_SEQUENCE] == 99
+    # Alternate +1/+5 from a fresh receiver: one good frame, then nothing.
+    rx = Receiver(codec, max_gap=3, sync_steps=sync_steps)
+    counters = [0, *itertools.accumulate(itertools.islice(itertools.cycle((1, 5)), 99))]
+    got = [
+        rx.receive(0x100, codec.encode("Joystick", JOY, c % 16), i) for i, c in enumerate(counters)
+    ]
+    assert [isinstance(r, Decoded) for r in got[:3]] == [True, True, False]
+    assert all(isinstance(r, Rejected) for r in got[2:])
+
+
+def test_receiver_recovers_from_a_lost_burst_at_100_hz(codec: Codec) -> None:
+    """A 100 Hz stream with 5 frames lost (step 6): accepted again 20 ms after the first frame
+    back, the data 80 ms old then, under the 100 ms input timeout."""
+    rx = Receiver(codec, max_gap=3)
+    period_us = 10_000
+    sent = [i for i in range(40) if not 10 <= i < 15]
+    accepted = [
+        i * period_us
+        for i in sent
+        if isinstance(
+            rx.receive(0x100, codec.encode("Joystick", JOY, i % 16), i * period_us), Decoded
+        )
+    ]
+    assert accepted[:10] == [i * period_us for i in range(10)]
+    assert accepted[10] == 17 * period_us  # frames 15 (wrong sequence) and 16 (reference) lost
+    assert accepted[10] - 15 * period_us == 20_000
+    assert accepted[10] - accepted[9] == 80_000
+    assert accepted[10:] == [i * period_us for i in range(17, 40)]
 
 
 def test_bad_crc_does_not_resynchronise(codec: Codec) -> None:
@@ -255,8 +429,10 @@ def test_bad_crc_does_not_resynchronise(codec: Codec) -> None:
     corrupted[0] ^= 0x01
     bad = rx.receive(0x100, bytes(corrupted), 2)
     assert isinstance(bad, Rejected) and bad.reason is RejectReason.BAD_CRC
-    ok = rx.receive(0x100, codec.encode("Joystick", JOY, 5), 3)
-    assert isinstance(ok, Decoded)  # the first good frame after the jump sets the reference
+    ref = rx.receive(0x100, codec.encode("Joystick", JOY, 5), 3)
+    # The first good frame after the jump sets the reference (rejected), not the corrupted one.
+    assert isinstance(ref, Rejected) and ref.reason is RejectReason.WRONG_SEQUENCE
+    assert isinstance(rx.receive(0x100, codec.encode("Joystick", JOY, 6), 4), Decoded)
 
 
 def test_lost_frames_are_counted(codec: Codec) -> None:
@@ -348,3 +524,49 @@ def test_reset_after_peer_reboot(codec: Codec) -> None:
     # The rebooted chair starts again at 0: a repeat of nothing, and a reference.
     result = rx.receive(0x100, codec.encode("Joystick", JOY, 0), 10)
     assert isinstance(result, Decoded)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(st.tuples(st.integers(0, 2), st.integers(-40, 40)), max_size=80),
+    st.integers(1, 15),
+    st.integers(1, 4),
+)
+def test_counter_checker_with_sync_follows_its_definition(
+    steps: list[tuple[int, int]], max_gap: int, sync_steps: int
+) -> None:
+    """The verdicts recomputed from the rule, re-synchronisation included: after a wrong
+    sequence the next frame is the reference (SYNC) and sync_steps steps of 1..max_gap must
+    follow; a repeat changes nothing; nothing is accepted in between."""
+    checker = CounterChecker(max_gap, sync_steps)
+    reference: dict[int, int | None] = dict.fromkeys(range(3))
+    pending: dict[int, int | None] = dict.fromkeys(range(3))
+    for key, counter in steps:
+        got = checker.check(key, counter)
+        last, c = reference[key], counter % 16
+        if last is None:
+            expected = CounterStatus.INITIAL if pending[key] is None else CounterStatus.SYNC
+            assert (got.status, got.new_reference) == (expected, True)
+            reference[key] = c
+            continue
+        step = (c - last) % 16
+        if step == 0:
+            assert got.status is CounterStatus.REPEATED
+        elif step <= max_gap:
+            reference[key] = c
+            remaining = pending[key]
+            if remaining is not None and remaining > 1:
+                pending[key] = remaining - 1
+                assert got.status is CounterStatus.SYNC
+            else:
+                pending[key] = None
+                assert got.status in (CounterStatus.OK, CounterStatus.OK_SOME_LOST)
+                assert got.lost == step - 1
+        else:
+            assert got.status is CounterStatus.WRONG_SEQUENCE
+            reference[key], pending[key] = None, sync_steps
+        assert got.status.accepted is (
+            pending[key] is None and got.status is not CounterStatus.REPEATED
+        )
+        assert checker.synchronising(key) is (pending[key] is not None)
+        assert checker.reference(key) == reference[key]

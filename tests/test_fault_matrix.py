@@ -81,7 +81,8 @@ class Case:
     responder: bool = False
     """The motor controller's own brake stops the chair (checked against its deadline)."""
     max_wrong_sequence: int | None = None
-    """At most this many frames rejected, all wrong-sequence (re-synchronised counters)."""
+    """At most this many frames rejected, all wrong-sequence (re-synchronised counters: per
+    message the jump and the new reference, which is rejected until the next step confirms it)."""
     judged_at_rest: bool = True
     """The cause can be seen with the chair at rest (False: a latch may clear before the cause
     ended, and the next try to drive judges it again)."""
@@ -131,6 +132,9 @@ def build_cases(cfg: Config) -> list[Case]:
     stale_all = (
         "JOYSTICK_STALE", "ENCODER_STALE", "IMU_STALE", "ACCEL_STALE", "CHAIR_STATUS_STALE"
     )  # fmt: skip
+    # A counter jump (reboot, bus-off) costs two rejections per message: the wrong sequence and
+    # the new reference, rejected until timing.counter_sync_steps (default 1) steps confirm it.
+    resync = (1 + tm.counter_sync_steps) * len(INPUT_MESSAGES)
     cases = [
         Case("joystick-dropout@10", ("JOYSTICK_STALE",), True, joy,
              "no Joystick frame: latching stop, clears on neutral", primary="JOYSTICK_STALE"),
@@ -200,10 +204,10 @@ def build_cases(cfg: Config) -> list[Case]:
         Case("bus-off@10", ("BUS_LOSS",), True, 2 * TICK_S,
              "nothing crosses the daemon's port: latching stop; the chair also brakes on its "
              "own command timeout", allowed=(*stale_all, "CHAIR_SAFE_STATE", "FRAMES_REJECTED"),
-             primary="BUS_LOSS", responder=True, max_wrong_sequence=len(INPUT_MESSAGES)),
+             primary="BUS_LOSS", responder=True, max_wrong_sequence=resync),
         Case("interface-down@10", ("BUS_LOSS",), True, 2 * TICK_S,
              "as bus-off", allowed=(*stale_all, "CHAIR_SAFE_STATE", "FRAMES_REJECTED"),
-             primary="BUS_LOSS", responder=True, max_wrong_sequence=len(INPUT_MESSAGES)),
+             primary="BUS_LOSS", responder=True, max_wrong_sequence=resync),
         Case("daemon-stall@10", ("CHAIR_SAFE_STATE",), True, 2.0 + next_status,
              "daemon loop blocked 2 s: the chair brakes on its own command timeout; the "
              "daemon, back, sees SafeState and re-arms through neutral",
@@ -215,16 +219,16 @@ def build_cases(cfg: Config) -> list[Case]:
         Case("responder-restart@10", ("CHAIR_SAFE_STATE", "JOYSTICK_STALE", "ENCODER_STALE"),
              True, joy,
              "motor controller reboots, 0.5 s silent: inputs go stale, it comes back in "
-             "SafeState; counters re-synchronise on the first frame of each message; the "
+             "SafeState; counters re-synchronise within two frames of each message; the "
              "daemon resumes only through neutral",
              allowed=("IMU_STALE", "ACCEL_STALE", "CHAIR_STATUS_STALE", "FRAMES_REJECTED"),
-             primary="CHAIR_SAFE_STATE", responder=True, max_wrong_sequence=len(INPUT_MESSAGES)),
+             primary="CHAIR_SAFE_STATE", responder=True, max_wrong_sequence=resync),
         Case("responder-restart@10:2", ("JOYSTICK_STALE", "ENCODER_STALE", "CHAIR_STATUS_STALE"),
              True, joy,
              "a 2 s reboot: as above; the daemon has re-armed it with Enable=0 before its "
              "first ChairStatus, so SafeState may not be seen",
              allowed=("IMU_STALE", "ACCEL_STALE", "FRAMES_REJECTED", "CHAIR_SAFE_STATE"),
-             responder=True, max_wrong_sequence=len(INPUT_MESSAGES)),
+             responder=True, max_wrong_sequence=resync),
         Case("start-deflected", (), True, 0.0,
              "stick held forward from power-up for 3 s: STARTUP_NOT_NEUTRAL (latched from "
              "power-up) holds the chair until the stick was seen neutral",
@@ -243,12 +247,9 @@ def _e2e_case(
     kind: str, message: str, joy: float, enc: float, imu: float, chair: float, first: float
 ) -> Case:
     name = f"{kind}/{message}@10"
-    if kind == "wrong-sequence":
-        # The receiver re-references on the frame after a wrong sequence, so every second
-        # frame is taken: the data never goes stale, the rejections only degrade.
-        return Case(name, ("FRAMES_REJECTED",), False, first,
-                    "every second frame rejected, the others re-synchronise: drives on",
-                    primary="FRAMES_REJECTED")  # fmt: skip
+    # wrong-sequence included: the frame after a wrong sequence is the new reference but is
+    # rejected too (drivers/e2e.py's sync counter), so a counter that keeps jumping gets no
+    # frame through and the input goes stale like under the other kinds.
     if message == "Joystick":
         return Case(name, ("JOYSTICK_E2E_BURST", "FRAMES_REJECTED"), True, first,
                     "every frame rejected past the timeout: E2E burst, latching stop",
@@ -515,7 +516,7 @@ def judge(case: Case, out: Outcome, deadband: float) -> Verdict:
     if case.max_wrong_sequence is not None:
         rej = s["frames_rejected"]
         if set(rej) - {"wrong-sequence"} or rej.get("wrong-sequence", 0) > case.max_wrong_sequence:
-            problems.append(f"counters not re-synchronised at once: {rej}")
+            problems.append(f"counters not re-synchronised within two frames: {rej}")
     return Verdict(case, out, problems, detected, stop, recovered_s)
 
 
@@ -651,8 +652,11 @@ def render_matrix(verdicts: list[Verdict], cfg: Config) -> str:
         "- `daemon-stall` and `daemon-kill` are emulated in the one-process simulator by"
         " suspending the daemon's tick and reads while the chair runs on; the real thing"
         " (SIGSTOP, SIGKILL, the systemd watchdog) belongs to the UML/vcan tier.",
-        "- `wrong-sequence` never makes an input stale: the receiver takes the frame after a"
-        " wrong sequence as its new reference, so every second frame is accepted.",
+        "- `wrong-sequence` makes an input stale like the other E2E kinds: the frame after a"
+        " wrong sequence becomes the receiver's new reference but is rejected, and frames are"
+        " accepted again only after `timing.counter_sync_steps` consecutive good steps, so a"
+        " counter that keeps jumping gets no frame through. A counter that jumps once (a"
+        " reboot, a burst lost beyond the gap) costs two rejected frames per message.",
         "- An accelerometer that is silent or rejected (`accel-dropout`, `*/ImuAccel`) raises"
         " ACCEL_STALE: tilt is unjudged meanwhile, so the speed is scaled as for TILT.",
         "- An accelerometer whose frames keep coming with one frozen reading (`accel-stuck`,"
@@ -839,13 +843,15 @@ HAZARDS = (
     Hazard(
         "corrupted data",
         "E2E on every frame: CRC-8 (SAE J1850) over identifier and payload, 4-bit alive "
-        "counter, DLC, DBC ranges, redundant stick channels; isolated rejections degrade, a "
+        "counter (after a wrong sequence no frame is accepted until the new sequence is "
+        "confirmed), DLC, DBC ranges, redundant stick channels; isolated rejections degrade, a "
         "run past the input's timeout is a latching E2E burst; the motor controller checks "
         "WheelCommand the same way",
-        "`timing.max_counter_gap` 3; the timeouts above",
+        "`timing.max_counter_gap` 3, `counter_sync_steps` 1; the timeouts above",
         (
             "test_fuzz.py::test_receiver_on_damaged_streams_accepts_or_rejects_with_a_reason",
             "test_fuzz.py::test_atheris_coverage_guided_fuzz_of_the_frame_path",
+            "test_e2e.py::test_a_counter_that_always_jumps_gets_no_frame_through",
             "test_fault_matrix.py::test_fault_case",
         ),
         "single-fault safety",
@@ -864,8 +870,9 @@ HAZARDS = (
     Hazard(
         "power cycling",
         "the motor controller boots in SafeState and arms only on Enable = 0 with zero speed; "
-        "the daemon starts with STARTUP_NOT_NEUTRAL latched, re-synchronises counters on the "
-        "first frame of each message and resumes only through the neutral stick",
+        "the daemon starts with STARTUP_NOT_NEUTRAL latched, takes the first frame of each "
+        "message as its counter reference (after a reboot's counter jump, the frame that "
+        "confirms the new sequence) and resumes only through the neutral stick",
         "responder reboot: SafeState until re-armed",
         (
             "test_fault_matrix.py::test_fault_case",

@@ -126,7 +126,12 @@ def test_receiver_on_damaged_streams_accepts_or_rejects_with_a_reason(
 ) -> None:
     """A valid stream with damage: each frame is judged, intact in-sequence frames are taken,
     a single flipped bit is always a CRC failure (CRC-8 detects every 1-bit error)."""
-    rx = Receiver(CODEC, accept=CHAIR_MESSAGES, max_gap=CFG.timing.max_counter_gap)
+    rx = Receiver(
+        CODEC,
+        accept=CHAIR_MESSAGES,
+        max_gap=CFG.timing.max_counter_gap,
+        sync_steps=CFG.timing.counter_sync_steps,
+    )
     counters = dict.fromkeys(CHAIR_MESSAGES, 0)
     # The previous frame under this message's identifier was intact and accepted.
     prev_ok = dict.fromkeys(CHAIR_MESSAGES, False)
@@ -177,30 +182,54 @@ def test_receiver_on_damaged_streams_accepts_or_rejects_with_a_reason(
 
 @_settings(200)
 @given(
-    st.lists(st.tuples(st.integers(0, 3), st.integers(-40, 40)), max_size=60), st.integers(1, 15)
+    st.lists(st.tuples(st.integers(0, 3), st.integers(-40, 40)), max_size=60),
+    st.integers(1, 15),
+    st.integers(1, 4),
 )
-def test_counter_checker_follows_its_definition(steps: list[tuple[int, int]], max_gap: int) -> None:
-    """The alive counter's verdicts, recomputed from the definition (step mod 16)."""
-    checker = CounterChecker(max_gap)
+def test_counter_checker_follows_its_definition(
+    steps: list[tuple[int, int]], max_gap: int, sync_steps: int
+) -> None:
+    """The alive counter's verdicts, recomputed from the definition (step mod 16): after a
+    wrong sequence the next frame is the pending reference (SYNC, rejected) and sync_steps
+    steps of 1..max_gap must follow before a frame is accepted; a repeat changes nothing."""
+    checker = CounterChecker(max_gap, sync_steps)
     reference: dict[int, int | None] = dict.fromkeys(range(4))
+    # Confirming steps still owed after a wrong sequence (None: in sequence).
+    pending: dict[int, int | None] = dict.fromkeys(range(4))
     for key, counter in steps:
         got = checker.check(key, counter)
         last = reference[key]
         c = counter % COUNTER_MODULO
         if last is None:
-            assert got.status is CounterStatus.INITIAL
-            reference[key] = c
-            continue
-        step = (c - last) % COUNTER_MODULO
-        if step == 0:
-            assert got.status is CounterStatus.REPEATED
-        elif step <= max_gap:
-            assert got.status in (CounterStatus.OK, CounterStatus.OK_SOME_LOST)
-            assert got.lost == step - 1
+            expected = CounterStatus.INITIAL if pending[key] is None else CounterStatus.SYNC
+            assert (got.status, got.new_reference) == (expected, True)
             reference[key] = c
         else:
-            assert got.status is CounterStatus.WRONG_SEQUENCE
-            reference[key] = None
+            step = (c - last) % COUNTER_MODULO
+            assert not got.new_reference
+            if step == 0:
+                assert got.status is CounterStatus.REPEATED
+            elif step <= max_gap:
+                reference[key] = c
+                remaining = pending[key]
+                if remaining is not None and remaining > 1:
+                    pending[key] = remaining - 1
+                    assert got.status is CounterStatus.SYNC
+                else:
+                    pending[key] = None
+                    assert got.status in (CounterStatus.OK, CounterStatus.OK_SOME_LOST)
+                    assert got.lost == step - 1
+            else:
+                assert got.status is CounterStatus.WRONG_SEQUENCE
+                reference[key], pending[key] = None, sync_steps
+        accepted = got.status in (
+            CounterStatus.INITIAL,
+            CounterStatus.OK,
+            CounterStatus.OK_SOME_LOST,
+        )
+        assert got.status.accepted is accepted
+        assert checker.synchronising(key) is (pending[key] is not None)
+        assert checker.reference(key) == reference[key]
 
 
 def _core_frames() -> st.SearchStrategy[list[tuple[int, bytes, bool, bool, bool]]]:

@@ -356,15 +356,17 @@ def test_a_daemon_repeating_its_last_frame_is_silence() -> None:
 
 
 @pytest.mark.parametrize(
-    ("bad_in_a_row", "times_out"), [(1, False), (2, False), (3, False), (7, False), (8, True)]
+    ("bad_in_a_row", "times_out"), [(1, False), (2, False), (3, False), (6, False), (7, True)]
 )
 def test_isolated_corrupt_commands_do_not_trigger_the_timeout(
     bad_in_a_row: int, times_out: bool
 ) -> None:
     """n bad frames in a row leave a gap of (n + 1) * 10 ms between good ones while the next
     good frame's counter step n + 1 is within the chair's max_gap of 3. From n = 3 it is not:
-    that frame is rejected as a wrong sequence and re-references the counter, the one after
-    it is accepted, so the gap is (n + 2) * 10 ms and reaches the 100 ms timeout at n = 8."""
+    that frame is rejected as a wrong sequence, the one after it becomes the new reference but
+    is rejected too (counted as a wrong sequence, re-synchronising), and the one after that
+    confirms the sequence and is accepted, so the gap is (n + 3) * 10 ms and reaches the
+    100 ms timeout at n = 7."""
     node, daemon, _ = armed()
     simulate(node, daemon, 500_000, steady(daemon, 5.0, 5.0))
     bad_left = [bad_in_a_row]
@@ -379,7 +381,7 @@ def test_isolated_corrupt_commands_do_not_trigger_the_timeout(
     simulate(node, daemon, 1_000_000, plan)
     rejected = node.stats.commands_rejected
     assert rejected[RejectReason.BAD_CRC] == bad_in_a_row
-    assert rejected[RejectReason.WRONG_SEQUENCE] == (1 if bad_in_a_row >= 3 else 0)
+    assert rejected[RejectReason.WRONG_SEQUENCE] == (2 if bad_in_a_row >= 3 else 0)
     assert (node.model.truth().timeouts == 1) is times_out
     assert node.model.truth().safe_state is times_out
 
@@ -434,15 +436,17 @@ def test_each_tamper_kind_shows_its_reject_reason(kind: FrameFault, message: str
     sent = node.stats.frames_tampered[message]
     assert sent == (5 if message == "ChairStatus" else 50)
     assert {(r.name, r.reason) for r in window} == {(message, kind.reject_reason)}
-    # A receiver takes the frame after a wrong sequence as its new reference: every second.
-    assert len(window) == (sent + 1) // 2 if kind is FrameFault.WRONG_SEQUENCE else sent
+    # Wrong sequence included: the frame after one is the new reference but is rejected too,
+    # and the next jumps again before it could confirm the sequence, so none gets through.
+    assert len(window) == sent
     node.tamper.set(message, kind, False)
     simulate(node, daemon, 1_300_000)
     after = [r for r in daemon.rejected if r.t_us > 800_000]
     # Frames that never reached the counter check leave the reference behind by up to 51
-    # counts, so the first frame after may be one wrong sequence (51 % 16 = 3 here: lost).
+    # counts, so the first frame after may be a wrong sequence (51 % 16 = 3 here: lost; a
+    # ChairStatus bad-crc leaves it 6 behind), and the new reference after it is rejected too.
     assert all(r.name == message and r.reason is RejectReason.WRONG_SEQUENCE for r in after)
-    assert len(after) <= 1
+    assert len(after) <= 2
     resumed = daemon.of(message, since_us=800_000)
     assert len(resumed) == (5 if message == "ChairStatus" else 50) - len(after)
     others = {r.name for r in daemon.rejected} - {message}

@@ -37,8 +37,9 @@ Frame-level fault injection: ``node.tamper.set(message, kind, active, frames=Non
 ``bad-crc``          the Crc byte is inverted (corruption on the wire: the counter advanced)
 ``repeated-counter`` the frame repeats the previous frame's counter (a stuck sender)
 ``wrong-sequence``   the counter jumps by ``WRONG_SEQUENCE_STEP`` (8) instead of 1; a receiver
-                     resynchronises on the frame after each wrong sequence, so about every
-                     second frame is rejected
+                     takes the frame after a wrong sequence as its new reference but rejects
+                     it until the sequence is confirmed (``drivers.e2e``'s sync counter), so
+                     every frame is rejected
 ``wrong-dlc``        the frame is cut to ``WRONG_DLC_BYTES`` (7) bytes
 ``out-of-range``     one signal carries a raw value outside its DBC range, with a good Crc and
                      counter, so only the range check can catch it
