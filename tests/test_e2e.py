@@ -550,6 +550,7 @@ def test_counter_checker_with_sync_follows_its_definition(
             reference[key] = c
             continue
         step = (c - last) % 16
+        assert not got.new_reference
         if step == 0:
             assert got.status is CounterStatus.REPEATED
         elif step <= max_gap:

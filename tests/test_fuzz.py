@@ -50,7 +50,7 @@ from daemon.settings import (
 )
 from daemon.tick import GRAVITY_MPS2, Reload, TickInputs, initial_state, tick
 from drivers.codec import Codec, Decoded, Receiver, Rejected, RejectReason
-from drivers.e2e import COUNTER_MODULO, CounterChecker, CounterStatus
+from drivers.e2e import COUNTER_MODULO
 
 EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "0")) or None
 CODEC = Codec.from_dbc()
@@ -180,56 +180,8 @@ def test_receiver_on_damaged_streams_accepts_or_rejects_with_a_reason(
     assert stats.frames == len(plan) == stats.accepted + stats.rejected_total
 
 
-@_settings(200)
-@given(
-    st.lists(st.tuples(st.integers(0, 3), st.integers(-40, 40)), max_size=60),
-    st.integers(1, 15),
-    st.integers(1, 4),
-)
-def test_counter_checker_follows_its_definition(
-    steps: list[tuple[int, int]], max_gap: int, sync_steps: int
-) -> None:
-    """The alive counter's verdicts, recomputed from the definition (step mod 16): after a
-    wrong sequence the next frame is the pending reference (SYNC, rejected) and sync_steps
-    steps of 1..max_gap must follow before a frame is accepted; a repeat changes nothing."""
-    checker = CounterChecker(max_gap, sync_steps)
-    reference: dict[int, int | None] = dict.fromkeys(range(4))
-    # Confirming steps still owed after a wrong sequence (None: in sequence).
-    pending: dict[int, int | None] = dict.fromkeys(range(4))
-    for key, counter in steps:
-        got = checker.check(key, counter)
-        last = reference[key]
-        c = counter % COUNTER_MODULO
-        if last is None:
-            expected = CounterStatus.INITIAL if pending[key] is None else CounterStatus.SYNC
-            assert (got.status, got.new_reference) == (expected, True)
-            reference[key] = c
-        else:
-            step = (c - last) % COUNTER_MODULO
-            assert not got.new_reference
-            if step == 0:
-                assert got.status is CounterStatus.REPEATED
-            elif step <= max_gap:
-                reference[key] = c
-                remaining = pending[key]
-                if remaining is not None and remaining > 1:
-                    pending[key] = remaining - 1
-                    assert got.status is CounterStatus.SYNC
-                else:
-                    pending[key] = None
-                    assert got.status in (CounterStatus.OK, CounterStatus.OK_SOME_LOST)
-                    assert got.lost == step - 1
-            else:
-                assert got.status is CounterStatus.WRONG_SEQUENCE
-                reference[key], pending[key] = None, sync_steps
-        accepted = got.status in (
-            CounterStatus.INITIAL,
-            CounterStatus.OK,
-            CounterStatus.OK_SOME_LOST,
-        )
-        assert got.status.accepted is accepted
-        assert checker.synchronising(key) is (pending[key] is not None)
-        assert checker.reference(key) == reference[key]
+# The alive counter's verdicts against their definition (re-synchronisation included) are
+# property-tested in tests/test_e2e.py::test_counter_checker_with_sync_follows_its_definition.
 
 
 def _core_frames() -> st.SearchStrategy[list[tuple[int, bytes, bool, bool, bool]]]:

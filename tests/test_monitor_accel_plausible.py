@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from drives import BRAKING_BEND
 
 from daemon.core import TickFrames
 from daemon.faults import Fault
@@ -26,18 +27,6 @@ from drivers.whill_sim import ImuFault, ScriptedJoystick
 from drivers.whill_sim.model import WhillParams
 
 STRAIGHT = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (1.5, 1.0, 0.0), (14.0, 1.0, 0.0), (14.1, 0, 0))
-# As tests/test_monitor_tilt.py: full speed, a right-hand bend, then hard braking in the bend.
-BRAKING_BEND = (
-    (0.0, 0.0, 0.0),
-    (1.0, 0.0, 0.0),
-    (1.5, 1.0, 0.0),
-    (6.0, 1.0, 0.0),
-    (6.5, 1.0, -0.25),
-    (9.0, 1.0, -0.25),
-    (9.05, -1.0, -1.0),
-    (11.0, -1.0, -1.0),
-    (11.1, 0.0, 0.0),
-)
 Hook = Callable[[Simulation, int], None]
 
 

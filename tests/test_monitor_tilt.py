@@ -14,6 +14,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from drives import BRAKING_BEND
+
 from daemon import evaluate
 from daemon.core import TickFrames
 from daemon.faults import Fault
@@ -22,20 +24,6 @@ from daemon.simulation import Simulation
 from daemon.tick import tilt_deg
 from drivers.whill_sim import ScriptedJoystick
 from drivers.whill_sim.model import WhillParams
-
-# Full speed, into a right-hand bend at the lateral-acceleration bound, then the stick pulled
-# back hard while still turning: braking at the deceleration limit in the bend.
-BRAKING_BEND = (
-    (0.0, 0.0, 0.0),
-    (1.0, 0.0, 0.0),
-    (1.5, 1.0, 0.0),
-    (6.0, 1.0, 0.0),
-    (6.5, 1.0, -0.25),
-    (9.0, 1.0, -0.25),
-    (9.05, -1.0, -1.0),
-    (11.0, -1.0, -1.0),
-    (11.1, 0.0, 0.0),
-)
 
 
 @dataclass
