@@ -10,18 +10,17 @@ from __future__ import annotations
 
 import dataclasses
 import errno
-import importlib.util
 import io
 import os
 import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import can
 import pytest
+from reference_logs import MAKER
 
 from daemon.blackbox import BlackBoxRecorder, gap_record, gap_value_s, read_recording
 from daemon.blackbox import recording_files as files_of
@@ -37,19 +36,6 @@ WHEEL = CODEC.arbitration_id("WheelCommand")
 DATA = Path(__file__).resolve().parent / "data"
 T0_S = 5000.0  # a monotonic clock's seconds, as the service stamps frames
 STEP_S = 0.001
-
-
-def _load_maker() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "make_reference_logs", DATA / "make_reference_logs.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-MAKER = _load_maker()
 
 
 # ------------------------------------------------------------------------------ helpers

@@ -7,17 +7,16 @@ fault schedule, and "not identical" against a configuration known to differ.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import random
 import subprocess
 import sys
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import can
 import pytest
+from reference_logs import MAKER
 
 from daemon.core import START_FRESH, DaemonCore, LogKind
 from daemon.faults import Fault
@@ -35,19 +34,6 @@ WHEEL = CODEC.arbitration_id("WheelCommand")
 STATUS = CODEC.arbitration_id("AssistStatus")
 LOG_EVENT = CODEC.arbitration_id("LogEvent")
 JOYSTICK = CODEC.arbitration_id("Joystick")
-
-
-def _load_maker() -> ModuleType:
-    spec = importlib.util.spec_from_file_location(
-        "make_reference_logs", DATA / "make_reference_logs.py"
-    )
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-MAKER = _load_maker()
 
 
 @pytest.fixture(scope="module")
