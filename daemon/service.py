@@ -270,6 +270,12 @@ class Service:
             for arb, data in tf.records:
                 self._record(arb, data, now, rx=False)
             self._send_tick(now, tf.send)
+            # A tick whose own work overran (a stuck call inside it) is late too, and must not
+            # feed the watchdog in _supervise below: the next tick's start would say so only
+            # after this one had pinged.
+            finished_us = self.clock_us()
+            if finished_us - timing.due_us > late_limit_us:
+                self._late_since_us = finished_us
             out = tf.output
             for f in out.raised:
                 self._faultlog.log(
