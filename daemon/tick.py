@@ -313,9 +313,16 @@ def _ingest_rejection(state: DaemonState, ev: Rejected) -> None:
         state.joystick_mismatch_us = ev.t_us
 
 
+def _at_full_scale(xyz: tuple[float, float, float], limit: float) -> bool:
+    """Any axis at or beyond ``limit`` (the gyro's and the accelerometer's saturation checks;
+    explicit comparisons: these run for every IMU frame)."""
+    x, y, z = xyz
+    return abs(x) >= limit or abs(y) >= limit or abs(z) >= limit
+
+
 def _ingest_gyro(state: DaemonState, xyz: tuple[float, float, float], t_us: int) -> None:
     m = state.settings.monitor
-    if max(abs(a) for a in xyz) >= m.imu_saturation_radps:
+    if _at_full_scale(xyz, m.imu_saturation_radps):
         state.gyro_saturated_t_us = t_us
     if xyz != state.gyro_last_xyz:
         state.gyro_last_xyz = xyz
@@ -329,7 +336,7 @@ def _ingest_accel(state: DaemonState, xyz: tuple[float, float, float], t_us: int
     if xyz != state.accel_last_xyz:
         state.accel_last_xyz = xyz
         state.accel_same_since_us = t_us
-    if max(abs(a) for a in xyz) >= state.settings.monitor.accel_saturation_mps2:
+    if _at_full_scale(xyz, state.settings.monitor.accel_saturation_mps2):
         # A clipped reading is known wrong: it is no sample of the specific force, so it stays
         # out of the tilt filter (which would carry it for seconds after the sensor recovered,
         # tilted 55 degrees if every axis clipped). The frame still counts as heard from:
@@ -749,7 +756,7 @@ def _tilt_compensated_deg(
     off_g = False
     if usable and not saturated and a is not None:
         compensated = (a[0] - forward, a[1] - lateral, a[2])
-        magnitude = math.sqrt(sum(c * c for c in compensated))
+        magnitude = math.hypot(*compensated)
         # A NaN magnitude is not within the tolerance: off g (fail safe).
         if abs(magnitude - GRAVITY_MPS2) <= mon.accel_magnitude_tolerance_mps2:
             state.accel_off_g_since_us = None
