@@ -1,10 +1,12 @@
 """``wheelassist replay``: re-run a recorded log through the very ``tick`` the service runs.
 
 A recording (``daemon.simulation``, ``daemon.service`` through the black box, or any python-can
-log of the bus) is read in file order with ``can.LogReader`` (.blf .asc .log .csv .trc .mf4,
-also gzipped; or a directory of black-box files, replayed as one recording in name order) and
-fed to a ``daemon.core.DaemonCore`` under the given configuration, following the recording
-protocol of ``daemon.core.TickFrames``:
+log of the bus) is read in file order by ``daemon.replay_read`` (.blf .asc .log .csv .trc .mf4,
+also gzipped; or a directory, replayed as one recording: its black-box files in name order,
+else its log files in the order of their first frame's time; every record read within bounds,
+damaged records reported and skipped, foreign files reported and left out) and fed to a
+``daemon.core.DaemonCore`` under the given configuration, following the recording protocol of
+``daemon.core.TickFrames``:
 
 - a received frame goes to ``core.on_frame(id, data, t_us)``: every received frame, whatever
   its identifier (the daemon's receiver judges it, as it did live);
@@ -85,7 +87,14 @@ frame it could not encode, the end of its time at close) are marked where they a
 and treated as such a gap: the missing frames may have been anything (inputs, ticks, the
 daemon's LogEvents), so from the marker on the state is unknown and nothing is compared until
 the next re-establishment point R (conditions 1-4 above, the warm-up counted from the gap);
-those ticks are counted as ``ticks_gap_affected``, not as differences. At every gap the
+those ticks are counted as ``ticks_gap_affected``, not as differences, and are not
+verifiable. A marker is checked against the data around it, and is *suspect*
+(``ReplayResult.suspect_gaps``) if it claims no frame, or one frame over a span, or more frames
+than the bus could carry in its span plus 0.1 s (``MIN_FRAME_BITS`` per frame at the DBC's
+bit rate), or if a frame after it was recorded within the span it claims was lost (its Value is
+rounded up, so before ``t + Value - 0.1 s``: the recorder writes a marker before the frames
+that follow the losses). A suspect marker is still a gap (state unknown), but the ticks it
+would excuse count as ``ticks_gap_suspect``: verifiable and not compared. At every gap the
 replayed receiver takes its next frames as fresh counter references (the live daemon saw the
 lost frames, so the chair's counters ran on without a jump for it), and the daemon's LogEvent
 counter is taken afresh after R (LogEvents may be among the lost frames). A marker is the
@@ -95,14 +104,42 @@ passes it on to ``replayed.blf``, which lacks the same frames. A log without gap
 exactly as it did before markers existed. Frames missing with no mark (a log cut by another
 tool) still show as differences.
 
-Exit status with ``--compare``: 0 if every compared frame is identical, 1 on the first
-difference (reported with its frame index, time, both byte strings and their decoded values) or
-if nothing could be compared. ``--set``/``--config`` replay under another configuration ("what
-would the chair have done"); ``--out DIR`` writes ``DIR/replayed.blf`` (the log's received frames
+Tampering. Every logged frame of the daemon's own messages (WheelCommand, AssistStatus,
+AssistState and its LogEvents; a RECORDING_GAP marker only for its CRC) must pass its CRC and
+continue its message's alive counter: +1 per frame, for WheelCommand +1 more per tick marked
+COMMAND_NOT_SENT/BUS_DOWN since the last one (the frame was built, not sent), for the status
+frames any step after a bus-down tick (their schedule ran on unsent). The sequences start
+afresh at a DAEMON_START/START_FRESH and at every gap. A frame that fails is reported as
+tampered (``ReplayResult.tampered``), compared or not.
+
+Time. The log's time must not go back (at 1 us resolution), within a file or from one file of
+a directory to the next, except at the first frame of a new black-box session (a new
+daemon: its clock may start lower; this is a gap) and at a RECORDING_GAP marker (whose time is
+its first lost frame's, which may lie before frames still readable in an abandoned file).
+
+Verdict. The ticks of a log are: *compared*; *not verifiable*: before the state is first known
+(a DAEMON_START or the first point R), heading hold in a mid-drive log (until the next R), and
+after a trusted gap (a consistent marker, a torn file before the next one) until the next R;
+and *verifiable but not compared*: after a suspect marker until the next R. ``--compare``
+exits 0 ("identical: N frames compared, C of V verifiable ticks (P %)", "partial" when some
+ticks were not verifiable) only if every compared frame is identical, at least one tick was
+compared, at least ``MIN_COMPARED_SHARE`` (90 %) of the verifiable ticks were compared, no
+logged daemon frame is tampered, the log's time never goes back, every file was read to its end
+or its tear (resynchronised damage is reported, and lost frames show as differences), and a
+directory holds no foreign file. It exits 1 otherwise: on the first difference (reported with
+its frame index, time, both byte strings and their decoded values), or with a line "not
+verified: ..." per failed condition.
+
+``--set``/``--config`` replay under another configuration ("what would the chair have done");
+``--out DIR`` writes ``DIR/replayed.blf`` (the log's received frames
 with the replayed daemon's records in place of the logged ones: itself a recording, replayable)
 and ``DIR/commands.csv``. ``--play`` sends the log's received frames (the chair's side) onto a
-live bus in real time instead, so that a daemon under test sees the recorded drive; for plain
-playback of a whole log, ``python -m can.player`` does the same.
+live bus in real time instead, so that a daemon under test sees the recorded drive; it reports
+the log's tears, damaged records, foreign files and steps back in time (frames whose time goes
+back are not sent) and then exits 1: the rig did not see the whole recorded drive. For plain
+playback of a whole log, ``python -m can.player`` does the same. A path that is no log (a
+device such as ``/dev/zero``, a FIFO, a directory without logs, an unknown suffix) exits 2 with
+a message.
 """
 
 from __future__ import annotations
@@ -111,21 +148,17 @@ import argparse
 import csv
 import dataclasses
 import importlib
-import io
 import itertools
 import math
 import os
-import struct
 import sys
 import time
-import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, NamedTuple
 
 import can
-from can.io.blf import BLFParseError
 
 from daemon.core import (
     GAP_FRAMES_MAX,
@@ -139,6 +172,7 @@ from daemon.core import (
     TickFrames,
 )
 from daemon.faults import LATCHING
+from daemon.replay_read import Damage, LogSource, base_suffix, plan_files
 from daemon.settings import Config
 from daemon.tick import REJECT_WINDOW_US, Mode, Settings
 from drivers.codec import Codec, Decoded, Transmitter
@@ -150,15 +184,18 @@ EXIT_CONFIG = 2
 EXIT_BUS = 3
 
 OWN_MESSAGES = ("WheelCommand", "AssistStatus", "AssistState", "LogEvent")
-READABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4")
 DIRECTION_PEEK_FRAMES = 10_000
+MIN_COMPARED_SHARE = 0.9  # --compare: of the verifiable ticks, at least this share compared
+KEPT_REPORTS = 20  # reports of one kind kept in a ReplayResult (all are counted)
+MIN_FRAME_BITS = 47  # the shortest CAN frame (standard, no data) without stuff bits
+GAP_SLACK_S = 0.1  # a marker's Value is rounded up to this
+GAP_TIME_TOLERANCE_S = 0.001  # formats store times to 1 us (ASC) or 1 ns (BLF)
 # The velocity low-pass contracts a difference by tau / (tau + dt) per frame: over 60 tau at the
 # default 10 ms frames and tau = 50 ms by 1.2^-300 = 1.8e-24, far below double precision.
 FILTER_SETTLE_TAUS = 60.0
 _PROGRESS_EVERY = 0x3FFF  # frames between progress reports (a power of two minus one)
 _LATCHING_MASK = sum(f.mask for f in LATCHING)
 _UNIX_EPOCH_2000_S = 946_684_800.0
-_TORN = (struct.error, zlib.error, ValueError, IndexError, UnicodeDecodeError, EOFError)
 
 REPLACED = 1  # _Replay.output: the core was replaced (a DAEMON_START)
 HELD = 2  # _Replay.output: a tick marker waits for the next frame
@@ -265,6 +302,17 @@ class ReplayResult:
     corrupt_records: int = 0  # daemon records (LogEvent) that fail their CRC or range
     foreign_sent: int = 0  # sent frames that are none of the daemon's messages
     torn: list[str] = field(default_factory=list)  # files that ended in a torn record: why
+    damaged: list[Damage] = field(default_factory=list)  # damaged records mid-file (kept)
+    damaged_count: int = 0  # all of them
+    unresynced: list[str] = field(default_factory=list)  # files reading could not finish
+    foreign_files: list[str] = field(default_factory=list)  # of a directory, left out: why
+    time_back: list[str] = field(default_factory=list)  # where the log's time went back (kept)
+    time_back_count: int = 0
+    tampered: list[str] = field(default_factory=list)  # the daemon's frames, invalid (kept)
+    tampered_count: int = 0
+    suspect_gaps: list[str] = field(default_factory=list)  # markers the data contradicts: why
+    ticks_gap_suspect: int = 0  # after a suspect marker, until R: verifiable, not compared
+    ticks_before_state: int = 0  # before the first DAEMON_START or point R
     duration_s: float = 0.0  # log time from the first to the last frame
     elapsed_s: float = 0.0  # wall-clock time of the replay
     tick_log: list[ReplayedTick] = field(default_factory=list)
@@ -276,6 +324,43 @@ class ReplayResult:
     @property
     def identical(self) -> bool:
         return self.frames_compared > 0 and self.first_difference is None
+
+    @property
+    def ticks_verifiable(self) -> int:
+        """Ticks with the state known (after a DAEMON_START or a point R), minus those not
+        verifiable: heading hold in a mid-drive log, and the ticks after a trusted gap until the
+        state is re-established (module docstring: Verdict)."""
+        return self.ticks_compared + self.ticks_gap_suspect
+
+    @property
+    def compared_share(self) -> float:
+        verifiable = self.ticks_verifiable
+        return self.ticks_compared / verifiable if verifiable else 0.0
+
+    @property
+    def partial(self) -> bool:
+        """Some ticks were not verifiable (a mid-drive log, heading hold, a gap)."""
+        return self.ticks_compared < self.ticks
+
+    def failures(self) -> list[str]:
+        """Why ``--compare`` fails, besides a difference (module docstring: Verdict); empty if
+        it passes."""
+        why: list[str] = []
+        if self.ticks_compared == 0:
+            why.append("nothing compared: the daemon's state was never established in this log")
+        elif self.compared_share < MIN_COMPARED_SHARE:
+            why.append(
+                f"only {self.ticks_compared} of {self.ticks_verifiable} verifiable ticks compared "
+                f"({100 * self.compared_share:.1f} %, at least {100 * MIN_COMPARED_SHARE:.0f} % "
+                "needed)"
+            )
+        if self.tampered_count:
+            why.append(f"{self.tampered_count} logged daemon frame(s) tampered: {self.tampered[0]}")
+        if self.time_back_count:
+            why.append(f"the log's time goes back ({self.time_back_count}x): {self.time_back[0]}")
+        why.extend(f"cannot read the whole log: {u}" for u in self.unresynced)
+        why.extend(f"foreign file in the recording: {f}" for f in self.foreign_files)
+        return why
 
     def summary(self) -> str:
         rate = self.frames / self.elapsed_s if self.elapsed_s > 0 else 0.0
@@ -294,6 +379,11 @@ class ReplayResult:
             lines.append(f"  state           log starts mid-drive; re-established at {pts}{more} s")
         else:
             lines.append("  state           log starts mid-drive; never re-established")
+        if self.ticks_before_state:
+            lines.append(
+                f"  state unknown   {self.ticks_before_state} ticks before the state was known "
+                "(not verifiable)"
+            )
         if self.ticks_unverifiable:
             lines.append(
                 f"  not verifiable  {self.ticks_unverifiable} ticks (heading hold in a log "
@@ -325,135 +415,42 @@ class ReplayResult:
             lines.append(f"  compared        nothing (0 of {self.ticks} ticks)")
         if self.corrupt_records:
             lines.append(f"  corrupt records {self.corrupt_records}")
-        for tear in self.torn:
-            lines.append(f"  torn            {tear}")
+        lines.extend(self._damage_lines())
         return "\n".join(lines)
+
+    def _damage_lines(self) -> list[str]:
+        lines = [f"  torn            {tear}" for tear in self.torn]
+        lines += [f"  unreadable      {u}" for u in self.unresynced]
+        if self.damaged_count:
+            lines.append(f"  damaged records {self.damaged_count}")
+            lines += [f"                  {d.describe()}" for d in self.damaged[:5]]
+        lines += [f"  foreign file    {f}" for f in self.foreign_files]
+        if self.time_back_count:
+            lines.append(f"  time goes back  {self.time_back_count} time(s)")
+            lines += [f"                  {t}" for t in self.time_back[:5]]
+        if self.tampered_count:
+            lines.append(f"  tampered        {self.tampered_count} logged daemon frame(s)")
+            lines += [f"                  {t}" for t in self.tampered[:5]]
+        for g in self.suspect_gaps[:5]:
+            lines.append(f"  suspect gap     {g}")
+        if self.ticks_gap_suspect:
+            lines.append(
+                f"  not compared    {self.ticks_gap_suspect} ticks after a suspect gap marker "
+                "(counted as verifiable)"
+            )
+        return lines
 
 
 # ------------------------------------------------------------------------ reading logs
 
 
 def log_files(path: Path) -> list[Path]:
-    """The files of ``path``: itself, or a directory's black-box files in recording order
-    (any other log files of the directory in name order if it holds no black-box file)."""
-    if not path.is_dir():
-        if _base_suffix(path) not in READABLE_SUFFIXES:
-            raise ValueError(
-                f"{path}: unknown log format (use {' '.join(READABLE_SUFFIXES)}, or .gz of one)"
-            )
-        return [path]
-    from daemon.blackbox import recording_files
-
-    files = recording_files(path)
-    if not files:
-        files = sorted(
-            p for p in path.iterdir() if p.is_file() and _base_suffix(p) in READABLE_SUFFIXES
-        )
-    if not files:
-        raise ValueError(f"{path}: no log files in this directory")
-    return files
+    """The files of the recording at ``path`` in replay order (``daemon.replay_read``)."""
+    return plan_files(path, _own_ids(Codec.from_dbc())).files
 
 
-def _base_suffix(path: Path) -> str:
-    suffixes = [s.lower() for s in path.suffixes]
-    if suffixes and suffixes[-1] == ".gz":
-        suffixes = suffixes[:-1]
-    return suffixes[-1] if suffixes else ""
-
-
-class _LogSource:
-    """The frames of one or more files in order, with the byte position for progress.
-
-    A file cut short by a power loss ends in a torn record: its frames before the tear are
-    kept and ``torn`` says where and why. If more files follow, ``gap`` (when given) is yielded
-    between them, since frames are missing there and the daemon's state is no longer known.
-    """
-
-    def __init__(self, files: list[Path], gap: Any = None) -> None:
-        self.files = files
-        self.total_bytes = sum(_size(p) for p in files)
-        self.torn: list[str] = []
-        self._gap = gap
-        self._done_bytes = 0
-        self._reader: Any = None
-
-    def position(self) -> int:
-        reader = self._reader
-        pos = 0
-        if reader is not None:
-            try:
-                pos = os.lseek(reader.file.fileno(), 0, os.SEEK_CUR)
-            except (AttributeError, OSError, ValueError, io.UnsupportedOperation):
-                pos = 0
-        return min(self._done_bytes + pos, self.total_bytes)
-
-    def __iter__(self) -> Iterator[Any]:
-        for i, path in enumerate(self.files):
-            tear = _FileFrames(self, path)
-            yield from tear
-            if tear.why is not None:
-                self.torn.append(f"{path.name}: {tear.why}")
-                if self._gap is not None and i + 1 < len(self.files):
-                    yield self._gap
-
-
-class _FileFrames:
-    """The frames of one file; ``why`` is set once iteration ended at a tear."""
-
-    def __init__(self, source: _LogSource, path: Path) -> None:
-        self.source = source
-        self.path = path
-        self.why: str | None = None
-
-    def __iter__(self) -> Iterator[Any]:
-        try:
-            reader = can.LogReader(str(self.path))
-        except (*_TORN, BLFParseError) as exc:
-            self.why = f"unreadable header ({exc})"
-            return
-        self.source._reader = reader
-        try:
-            yield from reader
-            self.why = _unfinished(self.path, reader)
-        except (*_TORN, BLFParseError) as exc:
-            self.why = f"torn record ({type(exc).__name__}: {exc})"
-        finally:
-            self.source._reader = None
-            reader.stop()
-            self.source._done_bytes += _size(self.path)
-
-
-def _unfinished(path: Path, reader: Any) -> str | None:
-    """Why a file read to its end without an error was still never finished, or None.
-
-    BLF completes its header (object count, file size) only when the writer stops, and ASC ends with
-    ``End TriggerBlock``; python-can reads either without complaint when they are missing (an
-    ASC reader even skips a torn last line). candump and CSV readers raise at a torn line.
-    """
-    suffix = path.suffix.lower()
-    if suffix == ".blf":
-        if getattr(reader, "object_count", None) == 0:
-            return "unfinished BLF (its header was never completed)"
-        declared = getattr(reader, "file_size", 0)
-        if isinstance(declared, int) and declared > _size(path):
-            return f"truncated BLF ({_size(path)} of {declared} bytes)"
-    if suffix == ".asc":
-        try:
-            with path.open("rb") as f:
-                f.seek(max(0, _size(path) - 256))
-                tail = f.read().decode("ascii", "replace").strip()
-        except OSError:
-            return None
-        if not tail.endswith("End TriggerBlock"):
-            return "unfinished ASC (no End TriggerBlock)"
-    return None
-
-
-def _size(path: Path) -> int:
-    try:
-        return path.stat().st_size
-    except OSError:
-        return 0
+def _own_ids(codec: Codec) -> frozenset[int]:
+    return frozenset(codec.arbitration_id(n) for n in OWN_MESSAGES)
 
 
 # ---------------------------------------------------------------------------- replay
@@ -543,6 +540,14 @@ class _Replay:
         self.last_log_counter: int | None = None
         self.seen_tick = False
         self.held: tuple[int, bytes, float, int] | None = None
+        self.gap_suspect = False  # the gap since the last point R is one the data contradicts
+        self.gap_until_s = -math.inf  # no recorded frame may come before this (a marker's span)
+        self.gap_at: RecordingGap | None = None  # the marker that set gap_until_s
+        self.alive: dict[str, int] = {}  # the last logged Counter of each daemon message
+        self.bus_down_ticks = 0  # bus-down ticks since the last logged WheelCommand
+        self.status_bus_down: set[str] = set()  # status messages with a bus-down tick since
+        bitrate = codec.bitrate or 1_000_000
+        self.max_frames_per_s = bitrate / MIN_FRAME_BITS
 
     def _new_core(self) -> DaemonCore:
         return DaemonCore(self.settings, self.codec)
@@ -558,6 +563,9 @@ class _Replay:
         ``HELD`` if it is a tick marker held back until the next frame (``release``)."""
         arb = msg.arbitration_id
         data = bytes(msg.data)
+        name = self.names.get(arb)
+        if name in OWN_MESSAGES and not msg.is_extended_id:
+            self._check_logged(name, arb, data, index, msg.timestamp)
         if arb == self.wheel_id:
             if not self.exact:
                 self.held = (t_us, data, msg.timestamp, index)
@@ -572,6 +580,43 @@ class _Replay:
             if self.out is not None:
                 self.out.frame(msg)
         return 0
+
+    def _check_logged(self, name: str, arb: int, data: bytes, index: int, t_s: float) -> None:
+        """A logged frame of the daemon's must carry a valid CRC and continue its message's
+        alive counter (module docstring: Tampering); else it is reported as tampered."""
+        decoded = self.codec.decode(arb, data, 0)
+        if not isinstance(decoded, Decoded):
+            self._tampered(f"{name} at frame {index}, t = {t_s:.6f} s: {decoded.reason}")
+            return
+        if name == "LogEvent":
+            kind, code = int(decoded.values["Kind"]), int(decoded.values["Code"])
+            if kind == LogKind.RECORDING_GAP:
+                return  # the recorder's own counter
+            if kind == LogKind.DAEMON_START and code == START_FRESH:
+                self.alive.clear()  # a fresh transmitter: every counter starts at 0
+        last = self.alive.get(name)
+        self.alive[name] = decoded.counter
+        if last is None:
+            return
+        step = (decoded.counter - last) % COUNTER_MODULO
+        if name == "WheelCommand":
+            expected: int | None = (1 + self.bus_down_ticks) % COUNTER_MODULO
+        elif name == "LogEvent":
+            expected = 1
+        else:  # status: its schedule runs on while the bus is down, by an unknown count
+            expected = None if name in self.status_bus_down else 1
+            self.status_bus_down.discard(name)
+        if expected is not None and step != expected:
+            self._tampered(
+                f"{name} at frame {index}, t = {t_s:.6f} s: alive counter {decoded.counter} "
+                f"after {last} (expected {(last + expected) % COUNTER_MODULO})"
+            )
+
+    def _tampered(self, what: str) -> None:
+        res = self.result
+        res.tampered_count += 1
+        if len(res.tampered) < KEPT_REPORTS:
+            res.tampered.append(what)
 
     def release(self, status_follows: bool) -> None:
         """Run the held tick; ``status_follows``: the next frame is its logged AssistStatus."""
@@ -603,7 +648,7 @@ class _Replay:
                 self.shutdown = False
                 self.exact = self.established = True
                 self.tainted = self.logevent_sync = self.tick_compared = False
-                self.after_gap = False
+                self.after_gap = self.gap_suspect = False
                 self.prev_both_stopped = False
                 self.candidate = None
                 self.pending.clear()
@@ -701,8 +746,17 @@ class _Replay:
                 self._compare_logs([marker], [computed_marker], index, t_s)
         elif self.established:
             res.ticks_unverifiable += 1
+        elif self.gap_suspect:
+            res.ticks_gap_suspect += 1
         elif self.after_gap:
             res.ticks_gap_affected += 1
+        else:
+            res.ticks_before_state += 1
+        if bus_ok:
+            self.bus_down_ticks = 0
+        else:
+            self.bus_down_ticks += 1
+            self.status_bus_down.update(("AssistStatus", "AssistState"))
         self.pending.clear()
         self.expected_status = list(tf.status) if bus_ok and tf.status else []
         if self.out is not None:
@@ -812,7 +866,7 @@ class _Replay:
         elif mode == Mode.USER_ONLY and state.n > 1.0:
             state.assist_on = False
         self.established = True
-        self.tainted = self.after_gap = False
+        self.tainted = self.after_gap = self.gap_suspect = False
         self.result.reestablished_s.append(self.tick_t_s)
 
     def gap(self) -> None:
@@ -833,15 +887,60 @@ class _Replay:
         self.core.receiver.reset()
         # Daemon LogEvents may be among them: their counter is taken afresh after R.
         self.last_log_counter = None
+        # Logged counters jump over the lost frames: each sequence is checked afresh.
+        self.alive.clear()
 
     def recording_gap(
         self, data: bytes, frames: int, span_s: float, t_s: float, index: int
     ) -> None:
-        """A RECORDING_GAP marker: reported, then a gap like any other."""
-        self.result.recording_gaps.append(RecordingGap(index, t_s, frames, span_s))
+        """A RECORDING_GAP marker: reported, checked against the data around it (module
+        docstring: Gaps), then a gap like any other."""
+        marker = RecordingGap(index, t_s, frames, span_s)
+        self.result.recording_gaps.append(marker)
         self.gap()
+        capacity = math.ceil((span_s + GAP_SLACK_S) * self.max_frames_per_s)
+        if frames == 0:
+            self.suspect_gap(marker, "it claims no frame lost")
+        elif frames == 1 and span_s > 0.0:
+            self.suspect_gap(marker, f"one frame cannot span {span_s:.1f} s")
+        elif frames > capacity:
+            self.suspect_gap(
+                marker,
+                f"{frames} frames cannot have been sent within {span_s:.1f} s "
+                f"(at most {capacity} at the bus's bit rate)",
+            )
+        if span_s > GAP_SLACK_S and not self.gap_suspect:
+            # Value is rounded up to 0.1 s: the lost frames span more than span_s - 0.1, and
+            # every frame recorded after the marker came after the last of them.
+            self.gap_until_s = t_s + span_s - GAP_SLACK_S - GAP_TIME_TOLERANCE_S
+            self.gap_at = marker
         # The replayed recording lacks the same frames: it keeps the mark.
         self._record(t_s, ((self.log_id, data),))
+
+    def suspect_gap(self, marker: RecordingGap, why: str) -> None:
+        """A marker the data contradicts: reported, and the ticks it would excuse count as
+        verifiable but not compared."""
+        self.result.suspect_gaps.append(f"{marker.describe()}: {why}")
+        self.gap_suspect = True
+
+    def frame_inside_gap(self, index: int, t_s: float) -> None:
+        """A recorded frame within the span a marker claims was lost."""
+        marker = self.gap_at
+        self.gap_until_s = -math.inf
+        self.gap_at = None
+        if marker is not None:
+            self.suspect_gap(
+                marker,
+                f"frame {index} at {t_s:.3f} s was recorded within the {marker.span_s:.1f} s "
+                "it claims were lost",
+            )
+
+    def time_back(self, index: int, t_s: float, last_s: float, file: str) -> None:
+        """The log's time went back at frame ``index``."""
+        res = self.result
+        res.time_back_count += 1
+        if len(res.time_back) < KEPT_REPORTS:
+            res.time_back.append(f"frame {index} ({file}): {t_s:.6f} s after {last_s:.6f} s")
 
     def finish(self) -> None:
         """The log ended: a last tick whose records were cut off (a power loss can end a file
@@ -1052,14 +1151,17 @@ def replay(
     Always compares (see the module docstring; comparing costs one bytes comparison per
     daemon frame); ``keep_ticks`` keeps every tick in ``result.tick_log``; ``out_dir`` writes
     ``replayed.blf`` and ``commands.csv`` there; ``direction`` is ``"auto"``, ``"recorded"``
-    (trust rx/tx) or ``"by-id"``. Raises ValueError for an unknown log format.
+    (trust rx/tx) or ``"by-id"``. Raises ``daemon.replay_read.LogPathError`` (a ValueError)
+    for a path that is no log (an unknown format, a device, a directory without logs).
     """
     started = time.perf_counter()
     codec = codec if codec is not None else Codec.from_dbc()
-    files = log_files(Path(path))
+    plan = plan_files(Path(path), _own_ids(codec))
+    files = plan.files
     gap = can.Message(arbitration_id=codec.arbitration_id("LogEvent"), is_rx=False, data=b"")
-    source = _LogSource(files, gap)
+    source = LogSource(plan, gap)
     result = ReplayResult(path=str(path))
+    result.foreign_files = list(plan.foreign)
     out = _Output(Path(out_dir), codec) if out_dir is not None else None
     try:
         frames = iter(source)
@@ -1072,6 +1174,8 @@ def replay(
         if out is not None:
             out.close()
     result.torn = source.torn
+    result.damaged, result.damaged_count = source.damage, source.damage_count
+    result.unresynced = source.unresynced
     result.elapsed_s = time.perf_counter() - started
     if progress is not None:
         progress(source.total_bytes, source.total_bytes)
@@ -1083,7 +1187,7 @@ def _direction(choice: str, files: list[Path], head: list[Any]) -> str:
         return choice
     if choice != "auto":
         raise ValueError(f"direction {choice!r}: auto, recorded or by-id")
-    if any(_base_suffix(p) == ".csv" for p in files):
+    if any(base_suffix(p) == ".csv" for p in files):
         return "by-id"
     return "recorded" if any(not m.is_rx for m in head) else "by-id"
 
@@ -1091,11 +1195,11 @@ def _direction(choice: str, files: list[Path], head: list[Any]) -> str:
 def _run(
     state: _Replay,
     frames: Iterator[Any],
-    source: _LogSource,
+    source: LogSource,
     progress: ProgressFn | None,
     gap: Any,
 ) -> None:
-    """The per-frame loop, kept lean: a received frame costs one check and ``on_frame``."""
+    """The per-frame loop, kept lean: a received frame costs its time checks and ``on_frame``."""
     res = state.result
     own = frozenset(state.codec.arbitration_id(n) for n in OWN_MESSAGES)
     by_direction = res.direction == "recorded"
@@ -1104,7 +1208,7 @@ def _run(
     on_frame = state.core.on_frame
     total = source.total_bytes
     base_us: int | None = None
-    t_us = 0
+    t_us = last_us = 0
     first_s = last_s = 0.0
     received = 0
     index = -1
@@ -1116,8 +1220,14 @@ def _run(
             if msg is gap:  # the first file yielded nothing before its tear
                 continue
             base_us = round(ts * 1e6)
-            first_s = ts
+            first_s = last_s = ts
         t_us = round(ts * 1e6) - base_us
+        if t_us < last_us and _went_back(state, source, msg, index, last_s):
+            pass  # a marker's time, before frames of an abandoned file: not the log's time
+        else:
+            last_us = t_us
+        if ts < state.gap_until_s and msg is not gap:
+            state.frame_inside_gap(index, ts)
         arb = msg.arbitration_id
         if msg.is_rx if by_direction else arb not in own:
             if held:
@@ -1150,11 +1260,29 @@ def _run(
             held = bool(flags & HELD)
         if not index & _PROGRESS_EVERY and progress is not None:
             progress(source.position(), total)
-        last_s = ts
+        last_s = max(last_s, ts)
     state.finish()
     res.frames = index + 1
     res.frames_received = received
     res.duration_s = last_s - first_s
+
+
+def _went_back(state: _Replay, source: LogSource, msg: Any, index: int, last_s: float) -> bool:
+    """The log's time went back at ``msg``: reported, unless at the first frame of a new
+    black-box session (a gap: frames between two sessions are missing). True if ``msg`` is a
+    RECORDING_GAP marker, whose time may lie before frames of the file its losses abandoned
+    (``daemon.blackbox``), and which therefore does not set the log's time."""
+    file_index = source.file_starts.get(index)
+    if file_index is not None and file_index in source.plan.time_resets:
+        state.gap()
+        return False
+    if msg.arbitration_id == state.log_id and not msg.is_rx:
+        decoded = state.codec.decode(state.log_id, bytes(msg.data), 0)
+        if isinstance(decoded, Decoded) and int(decoded.values["Kind"]) == LogKind.RECORDING_GAP:
+            return True
+    name = source.current.name if source.current is not None else "?"
+    state.time_back(index, msg.timestamp, last_s, name)
+    return False
 
 
 # ------------------------------------------------------------------------ progress
@@ -1213,6 +1341,14 @@ def make_progress(enabled: bool = True, stream: IO[str] | None = None) -> Progre
 # ---------------------------------------------------------------------------- play
 
 
+class PlayResult(NamedTuple):
+    """What ``--play`` did: ``sent`` frames; ``problems``: the log's tears, damaged records,
+    foreign files and steps back in time (``--play`` exits 1 if there is any)."""
+
+    sent: int
+    problems: list[str]
+
+
 def play(
     path: str | os.PathLike[str],
     cfg: Config,
@@ -1222,28 +1358,50 @@ def play(
     direction: str = "auto",
     bus: can.BusABC | None = None,
 ) -> int:
+    """``play_log`` (same arguments), returning the number of frames sent."""
+    return play_log(
+        path, cfg, interface=interface, channel=channel, direction=direction, bus=bus
+    ).sent
+
+
+def play_log(
+    path: str | os.PathLike[str],
+    cfg: Config,
+    *,
+    interface: str | None = None,
+    channel: str | None = None,
+    direction: str = "auto",
+    bus: can.BusABC | None = None,
+) -> PlayResult:
     """Send the log's received frames (the chair's side) onto a live bus, in real time.
 
     The daemon's own frames (WheelCommand, status, LogEvent) are never sent, so the daemon
-    under test, not the recording, commands the chair. Returns the number of frames sent.
-    Raises ``drivers.bus.BusOpenError`` if the bus cannot be opened.
+    under test, not the recording, commands the chair. A frame whose time goes back is not
+    sent (``can.MessageSync`` would send it at once, out of the recorded timing). Raises
+    ``drivers.bus.BusOpenError`` if the bus cannot be opened, LogPathError for no log.
     """
     from drivers.bus import open_bus
 
     codec = Codec.from_dbc()
-    own = frozenset(codec.arbitration_id(n) for n in OWN_MESSAGES)
-    files = log_files(Path(path))
-    source = _LogSource(files)
+    own = _own_ids(codec)
+    plan = plan_files(Path(path), own)
+    source = LogSource(plan)
     frames = iter(source)
     head = list(itertools.islice(frames, DIRECTION_PEEK_FRAMES))
-    by_direction = _direction(direction, files, head) == "recorded"
+    by_direction = _direction(direction, plan.files, head) == "recorded"
+    back: list[str] = []
 
     def chair_side() -> Iterator[Any]:
+        last_s = -math.inf
         for msg in itertools.chain(head, frames):
             if msg.arbitration_id in own:
                 continue
             if by_direction and not msg.is_rx:
                 continue
+            if msg.timestamp < last_s:
+                back.append(f"{msg.timestamp:.6f} s after {last_s:.6f} s")
+                continue
+            last_s = msg.timestamp
             yield msg
 
     opened = bus is None
@@ -1270,7 +1428,19 @@ def play(
     finally:
         if opened:
             bus.shutdown()
-    return sent
+    return PlayResult(sent, _play_problems(source, back))
+
+
+def _play_problems(source: LogSource, back: list[str]) -> list[str]:
+    problems = [f"torn: {t}" for t in source.torn]
+    problems += [f"unreadable: {u}" for u in source.unresynced]
+    problems += [f"damaged record: {d.describe()}" for d in source.damage]
+    if source.damage_count > len(source.damage):
+        problems.append(f"... {source.damage_count} damaged records in all")
+    problems += [f"foreign file (not played): {f}" for f in source.plan.foreign]
+    if back:
+        problems.append(f"time goes back {len(back)}x (not played), first at {back[0]}")
+    return problems
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -1295,7 +1465,7 @@ def main(args: argparse.Namespace) -> int:
         from drivers.bus import BusOpenError
 
         try:
-            sent = play(path, cfg, interface=args.interface, channel=args.channel)
+            played = play_log(path, cfg, interface=args.interface, channel=args.channel)
         except BusOpenError as exc:
             print(f"wheelassist replay: {exc}", file=sys.stderr)
             return EXIT_BUS
@@ -1305,7 +1475,12 @@ def main(args: argparse.Namespace) -> int:
         except can.CanError as exc:
             print(f"wheelassist replay: sending failed: {exc}", file=sys.stderr)
             return EXIT_FAILURE
-        print(f"played {sent} frames of {path}")
+        print(f"played {played.sent} frames of {path}")
+        for problem in played.problems:
+            print(f"  {problem}")
+        if played.problems:
+            print("not played in full: the log is damaged (see above)")
+            return EXIT_FAILURE
         return EXIT_OK
     if args.interface is not None or args.channel is not None:
         print("wheelassist replay: --interface/--channel apply only with --play", file=sys.stderr)
@@ -1329,20 +1504,38 @@ def main(args: argparse.Namespace) -> int:
         print(f"  wrote           {out / 'replayed.blf'}, {out / 'commands.csv'}")
     if not args.compare:
         return EXIT_OK
+    return _verdict(result)
+
+
+def _verdict(result: ReplayResult) -> int:
+    """``--compare``'s exit status and last lines (module docstring: Verdict)."""
     if result.first_difference is not None:
         print(result.first_difference.describe())
         return EXIT_FAILURE
-    if result.frames_compared == 0:
-        print("nothing compared: the daemon's state was never established in this log")
+    failures = result.failures()
+    for why in failures:
+        print(f"not verified: {why}")
+    if failures:
         return EXIT_FAILURE
+    share = (
+        f"{result.ticks_compared} of {result.ticks_verifiable} verifiable ticks "
+        f"({100 * result.compared_share:.1f} %)"
+    )
+    partial = ""
+    if result.partial:
+        partial = (
+            f"; partial: {result.ticks - result.ticks_compared} of {result.ticks} ticks not "
+            "verifiable (see above)"
+        )
     gaps = len(result.recording_gaps)
     also = f" ({gaps} recording gap(s) not judged, see above)" if gaps else ""
-    print(f"identical: {result.frames_compared} frames compared{also}")
+    print(f"identical: {result.frames_compared} frames compared, {share}{partial}{also}")
     return EXIT_OK
 
 
 __all__ = [
     "Difference",
+    "PlayResult",
     "RecordingGap",
     "ReplayResult",
     "ReplayedTick",
@@ -1350,6 +1543,7 @@ __all__ = [
     "main",
     "make_progress",
     "play",
+    "play_log",
     "replay",
     "warmup_us",
 ]
