@@ -446,11 +446,29 @@ class ReplayResult:
 
 def log_files(path: Path) -> list[Path]:
     """The files of the recording at ``path`` in replay order (``daemon.replay_read``)."""
-    return plan_files(path, _own_ids(Codec.from_dbc())).files
+    codec = Codec.from_dbc()
+    return plan_files(path, _own_ids(codec), _start_test(codec)).files
 
 
 def _own_ids(codec: Codec) -> frozenset[int]:
     return frozenset(codec.arbitration_id(n) for n in OWN_MESSAGES)
+
+
+def _start_test(codec: Codec) -> Callable[[Any], bool]:
+    """Whether a logged frame is the daemon's DAEMON_START/START_FRESH LogEvent."""
+    log_id = codec.arbitration_id("LogEvent")
+
+    def is_start(msg: Any) -> bool:
+        if msg.arbitration_id != log_id or msg.is_extended_id:  # CSV: every frame is "rx"
+            return False
+        decoded = codec.decode(log_id, bytes(msg.data), 0)
+        return (
+            isinstance(decoded, Decoded)
+            and int(decoded.values["Kind"]) == LogKind.DAEMON_START
+            and int(decoded.values["Code"]) == START_FRESH
+        )
+
+    return is_start
 
 
 # ---------------------------------------------------------------------------- replay
@@ -1156,7 +1174,7 @@ def replay(
     """
     started = time.perf_counter()
     codec = codec if codec is not None else Codec.from_dbc()
-    plan = plan_files(Path(path), _own_ids(codec))
+    plan = plan_files(Path(path), _own_ids(codec), _start_test(codec))
     files = plan.files
     gap = can.Message(arbitration_id=codec.arbitration_id("LogEvent"), is_rx=False, data=b"")
     source = LogSource(plan, gap)
@@ -1384,7 +1402,7 @@ def play_log(
 
     codec = Codec.from_dbc()
     own = _own_ids(codec)
-    plan = plan_files(Path(path), own)
+    plan = plan_files(Path(path), own, _start_test(codec))
     source = LogSource(plan)
     frames = iter(source)
     head = list(itertools.islice(frames, DIRECTION_PEEK_FRAMES))

@@ -34,18 +34,22 @@ Directories. A directory is one recording. If it holds black-box files
 time, files of a session by sequence; a new session may start its clock afresh, see
 ``FilePlan.time_resets``); any other log file there is *foreign*. Otherwise its log files are
 ordered by the time of their first frame. A file that holds none of the daemon's own frames
-within its first ``PEEK_FRAMES`` is not a wheelassist recording and is foreign too. Foreign
+within its first ``PEEK_FRAMES`` is not a wheelassist recording and is foreign too, and so is a
+black-box file that begins a session after another session but holds no daemon start within
+its first ``PEEK_FRAMES`` (the recorder deletes a session's files only after all older
+sessions' files, so a later session's first file is always there, and opens with the start). Foreign
 files are reported and not replayed; ``--compare`` fails on them (``daemon.replay``).
 """
 
 from __future__ import annotations
 
 import gzip
+import itertools
 import re
 import stat
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, cast
@@ -168,9 +172,12 @@ class FilePlan:
     time_resets: set[int] = field(default_factory=set)
 
 
-def plan_files(path: Path, own_ids: frozenset[int]) -> FilePlan:
+def plan_files(
+    path: Path, own_ids: frozenset[int], is_start: Callable[[Any], bool] | None = None
+) -> FilePlan:
     """The recording at ``path`` (module docstring: Paths, Directories); LogPathError if there
-    is none."""
+    is none. ``own_ids``: the daemon's identifiers; ``is_start``: whether a frame is the
+    daemon's start (DAEMON_START/START_FRESH), which a new black-box session begins with."""
     try:
         is_dir = path.is_dir()
     except OSError as exc:
@@ -180,16 +187,7 @@ def plan_files(path: Path, own_ids: frozenset[int]) -> FilePlan:
         return FilePlan([path])
     from daemon.blackbox import NAME_RE
 
-    candidates: list[Path] = []
-    for p in sorted(path.iterdir()):
-        if base_suffix(p) in READABLE_SUFFIXES:
-            try:
-                check_log_file(p)
-            except LogPathError:
-                continue
-            candidates.append(p)
-    if not candidates:
-        raise LogPathError(f"{path}: no log files in this directory")
+    candidates = _candidates(path)
     plan = FilePlan([])
     black_box = [p for p in candidates if NAME_RE.match(p.name)]
     keyed: list[tuple[float, str, Path]] = []
@@ -203,12 +201,50 @@ def plan_files(path: Path, own_ids: frozenset[int]) -> FilePlan:
             continue
         keyed.append((first_s if not black_box else 0.0, p.name, p))
     plan.files = [p for _, _, p in sorted(keyed)]
+    if black_box:
+        _check_sessions(plan, is_start)
     if not plan.files:
         raise LogPathError(f"{path}: no wheelassist recording in this directory")
-    if black_box:
-        sessions = [_session(p.name) for p in plan.files]
-        plan.time_resets = {i for i in range(1, len(sessions)) if sessions[i] != sessions[i - 1]}
     return plan
+
+
+def _candidates(directory: Path) -> list[Path]:
+    """The directory's regular files of a readable format, in name order."""
+    found: list[Path] = []
+    for p in sorted(directory.iterdir()):
+        if base_suffix(p) not in READABLE_SUFFIXES:
+            continue
+        try:
+            check_log_file(p)
+        except LogPathError:
+            continue
+        found.append(p)
+    if not found:
+        raise LogPathError(f"{directory}: no log files in this directory")
+    return found
+
+
+def _check_sessions(plan: FilePlan, is_start: Callable[[Any], bool] | None) -> None:
+    """Black-box files: a session that follows another must open with the daemon's start
+    (the recorder deletes a session's files only after every older session's, so its first
+    file is there); one that does not is foreign. Where a session starts, time may go back."""
+    kept: list[Path] = []
+    for p in plan.files:
+        if kept and _session(p.name) != _session(kept[-1].name):
+            if is_start is not None and not _opens_with(p, is_start):
+                plan.foreign.append(f"{p.name}: a new session without the daemon's start")
+                continue
+            plan.time_resets.add(len(kept))
+        kept.append(p)
+    plan.files = kept
+
+
+def _opens_with(path: Path, is_start: Callable[[Any], bool]) -> bool:
+    frames = FileFrames(path)
+    try:
+        return any(is_start(m) for m in itertools.islice(frames, PEEK_FRAMES))
+    finally:
+        frames.close()
 
 
 def _session(name: str) -> str:

@@ -421,6 +421,29 @@ def test_a_foreign_file_between_two_drives_is_reported_and_fails(
     assert rc == 1 and "foreign file" in out and "other-tool.blf" in out
 
 
+def test_a_new_session_must_open_with_the_daemons_start(
+    cfg: Config, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    faults = _frames(DATA / "faults.blf")
+    assert faults[0].arbitration_id == LOG_EVENT  # it opens with the daemon's start
+    # A later session: the daemon restarted, its clock from 0 again. That is no time going back.
+    d = tmp_path / "sessions"
+    d.mkdir()
+    _write(d / BB.format(0), _frames(ROUTE))
+    later = "wheelassist-20260102-000000-000000.blf"
+    _write(d / later, faults)
+    res = replay(d, cfg)
+    assert res.failures() == [] and res.time_back_count == 0
+    assert res.ticks == res.ticks_compared == 2400 and res.daemon_starts == 2
+    # The same session without its start is a file from some other recording.
+    _write(d / later, [m for m in faults if m.timestamp >= 2.0])
+    res = replay(d, cfg)
+    assert [f.split(":")[0] for f in res.foreign_files] == [later]
+    assert res.ticks == 1200
+    rc, out = _compare(d, capsys)
+    assert rc == 1 and "a new session without the daemon's start" in out
+
+
 # --------------------------------------------------------------------------- play
 
 
