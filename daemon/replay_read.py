@@ -80,6 +80,7 @@ MAX_DAMAGE_PER_FILE = 1000
 DAMAGE_KEPT = 20  # damage reports kept per replay (all are counted)
 PEEK_FRAMES = 10_000
 _SCAN_CHUNK = 64 * 1024
+_SKIPPED_KEPT = 64  # lines kept between two frames (a header, or lines ASC's reader skips)
 _SIGNATURE = b"LOBJ"
 _TORN = (struct.error, zlib.error, ValueError, IndexError, UnicodeDecodeError, EOFError)
 _ASC_BENIGN = re.compile(
@@ -313,8 +314,9 @@ class _Lines:
             # Every writer ends its lines: the last one without an end was cut off.
             raise _BadLineError("the last line has no line end (cut off)")
         text = line.decode("utf-8")
-        if len(self.skipped) < 64:
-            self.skipped.append((self.lineno, text))
+        if len(self.skipped) >= _SKIPPED_KEPT:  # bounded; the newest line is always kept
+            del self.skipped[_SKIPPED_KEPT // 2]
+        self.skipped.append((self.lineno, text))
         return text
 
     def _skip_rest(self) -> None:
@@ -567,7 +569,6 @@ class FileFrames:
             pos = raw.tell() - len(tail)
             chunk = raw.read(_SCAN_CHUNK)
             if not chunk:
-                self._damaged(f"byte {offset}", f"{what}; no object after it", resynced=False)
                 raise _UnresyncableError(f"byte {offset}: {what}; no object after it")
             window = tail + chunk
             found = window.find(_SIGNATURE)

@@ -248,6 +248,19 @@ def test_a_damaged_blf_container_is_reported_and_the_next_one_read(
     assert not res.identical  # frames were lost unmarked: they show as differences
 
 
+def test_a_blf_without_an_object_after_its_damage_fails(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    objects = _blf_objects(ROUTE)
+    data = ROUTE.read_bytes()
+    log = tmp_path / "junk-tail.blf"
+    log.write_bytes(data[: objects[1][0]] + b"\xa5" * 100_000)  # no LOBJ anywhere in the rest
+    res = replay(log, load_config())
+    assert len(res.unresynced) == 1 and f"byte {objects[1][0]}" in res.unresynced[0]
+    rc, out = _compare(log, capsys)
+    assert rc == 1 and "cannot read the whole log" in out
+
+
 # ------------------------------------------------------------ tampering and forged gaps
 
 
