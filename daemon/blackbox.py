@@ -1,26 +1,51 @@
 """The service's black-box recorder: every frame, off the control loop, rotated and bounded.
 
 ``record()`` is called from the asyncio control loop and only appends to a bounded deque (no
-lock, no I/O, no clock): a full queue drops the frame and counts it. One writer thread drains
-the queue in ``record()`` order into python-can's writers (BLF, ASC, candump .log, CSV) and
+lock, no I/O, no clock): a full queue drops the frame and counts it. One writer thread does all
+the file-system work (creating the directory, reading what earlier sessions left, opening,
+syncing, renaming and deleting files): the constructor only validates the configuration and
+starts that thread, so a hung disk (a frozen file system, a dead card) can stall the recording
+but never the caller. The writer drains the queue in ``record()`` order into python-can's
+writers (BLF, ASC, candump .log, CSV) and
 
 - makes the data durable at least every ``flush_interval_s`` while frames arrive (BLF's
   pending log container is forced out, then ``flush`` + ``os.fsync``), so a power cut loses
   at most that much;
-- rotates at ``max_file_mb`` and, before each new file, deletes its own oldest files (never the
-  one being written) while their total exceeds ``max_total_mb``;
+- rotates at ``max_file_mb``, or earlier at an eighth of ``max_total_mb`` or of the file
+  system's size if that is smaller (so that the oldest data can go in small steps);
+- keeps the newest: whenever the total of its own files would exceed ``max_total_mb``, or the
+  file system has less than one rotation's worth free, or a write, open or sync fails with
+  ENOSPC/EDQUOT, it deletes its own oldest file and, for a failed write, writes again (see
+  "Space" below). Only when nothing of its own is left to delete are frames lost;
 - survives a failing disk (ENOSPC, EIO, EACCES ...): the file is abandoned (its durable prefix
   stays readable), frames are dropped and counted by cause and errno, the error is logged at
-  most once per interval, and a fresh file is tried after a backoff. Control never waits.
+  most once per interval, and a fresh file is tried after a backoff of at most 1 s
+  (``MAX_RETRY_S``), so recording resumes within a second of the cause going away. Control
+  never waits.
 
-File names are ``wheelassist-YYYYmmdd-HHMMSS-NNNNNN.<fmt>``: the session's start time in UTC
-and a sequence number, so a sort by name is the order of recording. The file being written
+File names are ``wheelassist-YYYYmmdd-HHMMSS-NNNNNN[-stop].<fmt>``: the session's start time
+in UTC and a sequence number, so a sort by name is the order of recording (the optional tag
+comes after the fixed-width number and cannot change that order). The file being written
 already has its final name (python-can's ``SizedRotatingLogger`` writes to a fixed base name
 and renames at rollover, and at start-up truncates that base name: the file that was open at a
 power cut, the one a black box exists for, would be overwritten). Files are created with
 ``O_EXCL``: a recording is never overwritten. If the newest file on disk sorts after "now" (a
 clock without RTC, or a restart within the same second) the session continues that newest
 name's time and sequence, so the name order stays the recording order.
+
+Space. The recorder deletes only its own files: regular files (``lstat``, never following a
+symlink; looked up and unlinked relative to the directory's descriptor, and only if still the
+inode it recorded) whose name matches ``NAME_RE``, never the file being written. Oldest first,
+with one exception: a file that holds a stop or a latching fault (the daemon's own
+``AssistStatus`` with Mode Stopping or Fault, a ``LogEvent`` FaultRaised of a latching fault,
+or ShutdownRequested, all of which the recorder sees as it writes them) is renamed at once with
+the ``-stop`` tag, and such files are deleted only while together (the open file included)
+they take more than ``RESERVED_SHARE`` of the budget (``max_total_mb``, or the file system's
+size if smaller), then oldest first among them. The tag is in the name, so a restart knows them
+without reading a file, and ``daemon.replay`` still takes a directory in name order. An ENOSPC
+while the file system still reports a rotation's worth free (an error deleting cannot cure) and
+an EDQUOT or ENOSPC with nothing deletable left are handled as any failing disk: the frames are
+lost and marked.
 
 Timestamps are the daemon's monotonic seconds and are kept absolute in every format: BLF and
 ASC normally store times relative to the first frame (with the absolute start only at 1 ms
@@ -46,9 +71,9 @@ do not go back). One marker per contiguous run of losses, whatever their causes:
   was not known durable: a few of them may still be readable in the abandoned file's tail);
 - invalid: a frame the writer cannot encode is marked before the next frame;
 - at close: frames still queued when ``close()`` runs out of time are marked as the last record
-  of the open file before it is finished. If no file is open then (the disk failed), or the
-  file fails as it is finished, nothing more can be written: the loss is only counted
-  (``gap_frames_unmarked``) and logged.
+  of the open file before it is finished. If no file is open then, one last file is tried for
+  the marker; if that fails too (the disk failed), or the file fails as it is finished, nothing
+  more can be written: the loss is only counted (``gap_frames_unmarked``) and logged.
 
 A marker that is itself lost (its file abandoned before it was durable) is folded into the
 next one. Markers are the recorder's own records: their Counter is a sequence of their own
@@ -58,12 +83,21 @@ its file, its losses in the next one), outside the daemon's LogEvent sequence, w
 the daemon's state becomes unknown (``daemon.replay``). ``dropped_closed`` (frames offered
 after ``close()``) leaves no marker: nothing is recorded after it.
 
+Closing. ``close(timeout_s)`` gives the writer that long to write what is queued (less a
+quarter, at most ``_FINISH_RESERVE_S``, kept for finishing the file) and returns after at most
+``timeout_s`` even if the writer sleeps in a kernel call (it is a daemon thread);
+``finished`` then says whether it ended. A recorder is never left with a half-written file by
+an orderly exit: closed right after construction it leaves a finished file or none (no file
+is started once close was asked for before anything was recorded), and one that the program
+forgot to close is closed at interpreter exit (``atexit``, with the same bound).
+
 Threading: ``record()`` and ``close()`` are meant to be called from one thread (the control
 loop); each counter in :class:`BlackBoxStats` has a single writing thread.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import dataclasses
 import errno
@@ -73,15 +107,17 @@ import logging
 import math
 import os
 import re
+import stat
 import struct
 import threading
 import time
 import zlib
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import can
 from can.io.asc import ASCWriter
@@ -91,30 +127,50 @@ from can.io.csv import CSVWriter
 from can.io.generic import MessageWriter
 
 from daemon.core import GAP_FRAMES_MAX, GAP_SPAN_MAX_S, LogKind
+from daemon.faults import Fault
 from daemon.logsetup import RateLimitedLog
 from daemon.sections import Recording
 from daemon.service import Recorder
+from daemon.tick import Mode
 from drivers.codec import Codec
 from drivers.e2e import COUNTER_MODULO
+
+if TYPE_CHECKING:
+    from _typeshed import ReadableBuffer
 
 log = logging.getLogger("wheelassist.blackbox")
 
 FORMATS = ("blf", "asc", "log", "csv")
 FILE_PREFIX = "wheelassist"
 SEQ_DIGITS = 6
+STOP_TAG = "-stop"
+# Groups: 1 the session's stamp, 2 the sequence number, 3 the stop tag (or None), 4 the format.
 NAME_RE = re.compile(
-    rf"^{FILE_PREFIX}-(\d{{8}}-\d{{6}})-(\d{{{SEQ_DIGITS}}})\.({'|'.join(FORMATS)})$"
+    rf"^{FILE_PREFIX}-(\d{{8}}-\d{{6}})-(\d{{{SEQ_DIGITS}}})({STOP_TAG})?\.({'|'.join(FORMATS)})$"
 )
+# Files that hold a stop or a latching fault keep up to this share of the budget.
+RESERVED_SHARE = 0.5
+# Rotation at most at this fraction of the budget (or of the file system): the step in which
+# the oldest data is deleted to keep the newest.
+FILES_PER_BUDGET = 8
+MAX_RETRY_S = 1.0
+DEFAULT_BACKOFF_S = (0.1, 0.25, 0.5, 1.0)
 _STAMP_FMT = "%Y%m%d-%H%M%S"
 _MIB = 1024 * 1024
 _BUFFER_BYTES = 64 * 1024
+_MIN_FILE_BYTES = 8 * 1024
+_SPACE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
 # The writer thread holds the GIL while it formats frames; giving it up every so many frames
 # bounds the delay it can add to the control loop to well under a millisecond.
 _YIELD_EVERY = 64
-_CLOSE_GRACE_S = 0.5
+_FINISH_RESERVE_S = 0.25
 
 Opener = Callable[[Path], io.RawIOBase]
 LOG_EVENT = "LogEvent"
+ASSIST_STATUS = "AssistStatus"
+_STOP_MODES = frozenset({int(Mode.STOPPING), int(Mode.FAULT)})
+_LATCHING_BITS = frozenset(int(f) for f in Fault if f.latching)
+_DISK_FULL = "disk full"
 
 
 def open_exclusive(path: Path) -> io.RawIOBase:
@@ -209,7 +265,9 @@ class BlackBoxStats:
     gap_frames_unmarked: int = 0  # lost frames no marker could be written for (at close)
     write_errors: dict[str, int] = field(default_factory=dict)  # by errno name
     files_written: int = 0  # files created
-    files_deleted: int = 0  # own oldest files deleted for the total bound
+    files_deleted: int = 0  # own oldest files deleted (for the total bound or for space)
+    files_deleted_for_space: int = 0  # ... of them because the file system was (nearly) full
+    stop_files: int = 0  # files of this session tagged as holding a stop or latching fault
     files_abandoned: int = 0  # created but failed before any frame was durable; removed
     bytes_written: int = 0  # durable bytes written this session
     bytes_on_disk: int = 0  # own files in the directory, as of the last rotation or flush
@@ -229,9 +287,76 @@ class RecordingContents:
 
 
 def recording_files(directory: str | os.PathLike[str]) -> list[Path]:
-    """The recorder's own files in ``directory``, oldest first (name order is recording order)."""
+    """The recorder's own files in ``directory``, oldest first (name order is recording order):
+    regular files named by ``NAME_RE`` (a symlink or a directory so named is not one)."""
     d = Path(directory)
-    return sorted((d / n for n in os.listdir(d) if NAME_RE.match(n)), key=lambda p: p.name)
+    return [d / f.name for f in _scan_own_files(d)]
+
+
+@dataclass(slots=True)
+class _OwnFile:
+    """One of the recorder's finished files, a candidate for deletion."""
+
+    name: str
+    size: int
+    ino: int | None  # deleted only while the name is still this inode (None: any regular file)
+    stop: bool  # holds a stop or a latching fault: kept within the reserved share
+
+
+def _scan_own_files(directory: Path) -> list[_OwnFile]:
+    """The regular files named by ``NAME_RE`` in ``directory``, by name. Raises ``OSError`` if
+    the directory cannot be read; an entry that vanishes while it is looked at is skipped."""
+    found: list[_OwnFile] = []
+    with os.scandir(directory) as entries:
+        for entry in entries:
+            m = NAME_RE.match(entry.name)
+            if m is None:
+                continue
+            try:
+                st = entry.stat(follow_symlinks=False)
+            except OSError:
+                continue
+            if stat.S_ISREG(st.st_mode):
+                found.append(_OwnFile(entry.name, st.st_size, st.st_ino, m.group(3) is not None))
+    found.sort(key=lambda f: f.name)
+    return found
+
+
+@contextlib.contextmanager
+def _directory_fd(directory: Path) -> Iterator[int]:
+    fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        yield fd
+    finally:
+        os.close(fd)
+
+
+def _unlink_own(directory: Path, own: _OwnFile) -> bool:
+    """Delete ``own`` if its name is still a regular file (the same inode, if known): False if
+    it is not (someone put a symlink or another file there: it is not ours to delete). Raises
+    ``FileNotFoundError`` if it is gone, another ``OSError`` if it cannot be deleted."""
+    with _directory_fd(directory) as fd:
+        st = os.stat(own.name, dir_fd=fd, follow_symlinks=False)
+        if not stat.S_ISREG(st.st_mode) or own.ino not in (None, st.st_ino):
+            return False
+        os.unlink(own.name, dir_fd=fd)
+    return True
+
+
+def _stop_name(name: str) -> str | None:
+    """``name`` with the stop tag (None if it has it already or is not one of ours)."""
+    m = NAME_RE.match(name)
+    if m is None or m.group(3) is not None:
+        return None
+    return f"{name[: m.end(2)]}{STOP_TAG}.{m.group(4)}"
+
+
+def _rotation_bytes(max_file_bytes: int, max_total_bytes: int, fs_total_bytes: int | None) -> int:
+    """Where a file is rotated: ``max_file_mb``, or a ``FILES_PER_BUDGET``-th of the budget or of
+    the file system if that is smaller (but not below ``_MIN_FILE_BYTES``): a file that alone
+    filled the disk could only be kept by losing the newest frames."""
+    share = max_total_bytes if fs_total_bytes is None else min(max_total_bytes, fs_total_bytes)
+    return min(max_file_bytes, max(_MIN_FILE_BYTES, share // FILES_PER_BUDGET))
 
 
 def read_recording(path: str | os.PathLike[str]) -> RecordingContents:
@@ -278,11 +403,55 @@ class _DurableFile(io.BufferedWriter):
             super().close()
 
 
+class _RoomRaw(io.RawIOBase):
+    """The opener's file, whose writes make room and write again when the disk is full.
+
+    Under the buffered writer, so that a write that met ENOSPC/EDQUOT is repeated after the
+    recorder deleted its oldest file, with nothing lost: the buffer, the BLF container and the
+    frames in them are as they were. Raises as the file would once ``make_room`` finds nothing
+    (more) to delete."""
+
+    def __init__(self, raw: io.RawIOBase, make_room: Callable[[OSError], bool]) -> None:
+        super().__init__()
+        self._raw = raw
+        self._make_room = make_room
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return self._raw.seekable()
+
+    def write(self, b: ReadableBuffer) -> int | None:
+        while True:
+            try:
+                return self._raw.write(b)
+            except OSError as exc:
+                if not self._make_room(exc):
+                    raise
+
+    def seek(self, pos: int, whence: int = os.SEEK_SET) -> int:
+        return self._raw.seek(pos, whence)
+
+    def tell(self) -> int:
+        return self._raw.tell()
+
+    def fileno(self) -> int:
+        return self._raw.fileno()
+
+    def close(self) -> None:
+        try:
+            self._raw.close()
+        finally:
+            super().close()
+
+
 class _LogFile:
     """One open recording file: python-can's writer on top of a durable buffered file."""
 
     def __init__(self, path: Path, fmt: str, raw: io.RawIOBase, anchor: tuple[str, float]):
         self.path = path
+        self.stop = False  # holds a stop or a latching fault (see the module docstring)
         self.unsynced = 0  # frames handed to the writer since the last durable sync
         self.synced = 0  # records (frames and gap markers) known durable in this file
         self.unsynced_first_s: float | None = None  # timestamp of the first of ``unsynced``
@@ -399,11 +568,32 @@ def _stamp_after(stamp: str, t_s: float) -> str:
     return _stamp(max(t_s, then + 1.0))
 
 
+def _check_arguments(
+    config: Recording, retry_backoff_s: tuple[float, ...], close_timeout_s: float
+) -> None:
+    """Refuse what no writer could work with, in the caller's thread and without the disk."""
+    if config.format not in FORMATS:
+        raise ValueError(f"recording.format {config.format!r}: use one of {FORMATS}")
+    numbers = (config.max_file_mb, config.max_total_mb, config.flush_interval_s)
+    if not all(math.isfinite(x) and x > 0 for x in numbers) or config.queue_frames < 1:
+        raise ValueError(f"recording: sizes, interval and queue must be positive: {config}")
+    if not config.directory or "\0" in config.directory:
+        raise ValueError(f"recording.directory {config.directory!r}: not a usable path")
+    if not retry_backoff_s or not all(0 <= d <= MAX_RETRY_S for d in retry_backoff_s):
+        raise ValueError(
+            f"retry_backoff_s {retry_backoff_s}: at least one delay, each 0 to {MAX_RETRY_S} s"
+        )
+    if not (math.isfinite(close_timeout_s) and close_timeout_s >= 0):
+        raise ValueError(f"close_timeout_s {close_timeout_s}: a finite number of seconds >= 0")
+
+
 class BlackBoxRecorder(Recorder):
     """Records frames to rotating, size-bounded python-can logs without ever blocking.
 
-    Raises ``OSError`` if the directory cannot be created or its first file cannot be created,
-    and ``ValueError`` for a configuration outside what the loader allows.
+    The constructor touches no file: it raises ``ValueError`` for arguments no writer could
+    use, and otherwise starts the writer thread, which does everything else. A directory or
+    file that cannot be created is the writer's to report (logged, ``write_errors``, frames
+    counted lost) and to retry within a second.
     """
 
     def __init__(
@@ -413,18 +603,12 @@ class BlackBoxRecorder(Recorder):
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
         opener: Opener = open_exclusive,
-        retry_backoff_s: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0, 30.0),
+        retry_backoff_s: tuple[float, ...] = DEFAULT_BACKOFF_S,
         log_interval_s: float = 30.0,
         close_timeout_s: float = 2.0,
         codec: Codec | None = None,
     ) -> None:
-        if config.format not in FORMATS:
-            raise ValueError(f"recording.format {config.format!r}: use one of {FORMATS}")
-        numbers = (config.max_file_mb, config.max_total_mb, config.flush_interval_s)
-        if not all(math.isfinite(x) and x > 0 for x in numbers) or config.queue_frames < 1:
-            raise ValueError(f"recording: sizes, interval and queue must be positive: {config}")
-        if not retry_backoff_s or min(retry_backoff_s) < 0:
-            raise ValueError("retry_backoff_s: at least one non-negative delay")
+        _check_arguments(config, retry_backoff_s, close_timeout_s)
         self.config = config
         self.directory = Path(config.directory)
         self.stats = BlackBoxStats()
@@ -436,6 +620,8 @@ class BlackBoxRecorder(Recorder):
         self._close_timeout_s = close_timeout_s
         self._max_file_bytes = max(1, round(config.max_file_mb * _MIB))
         self._max_total_bytes = max(1, round(config.max_total_mb * _MIB))
+        self._rotate_bytes = _rotation_bytes(self._max_file_bytes, self._max_total_bytes, None)
+        self._fs_total_bytes: int | None = None  # the file system's size, from statvfs
         self._capacity = config.queue_frames
         self._poll_s = min(0.05, config.flush_interval_s / 4)
         # A frame waits up to one poll to be written and the due sync up to one more.
@@ -452,12 +638,15 @@ class BlackBoxRecorder(Recorder):
         # The writer's losses since the last record it wrote: the next gap marker.
         self._pending = _Gap()
         self._gap_counter = 0
-        self._codec = codec if codec is not None else _default_codec()
-        self._log_id = self._codec.arbitration_id(LOG_EVENT)
+        # Loading the DBC reads a file too: the writer does it (_start).
+        self._codec_given = codec
+        self._codec: Codec | None = None
+        self._log_id = self._status_id = -1
         self._closing = False
         self._closed = False
         self._close_deadline = math.inf
         self._wake = threading.Event()
+        self._started = threading.Event()
         self._errlog = RateLimitedLog(log, log_interval_s, clock)
         self._file: _LogFile | None = None
         self._dirty_since = 0.0
@@ -465,18 +654,16 @@ class BlackBoxRecorder(Recorder):
         self._retry_i = 0
         self._closed_bytes = 0
         self._queue_drops_seen = 0
-
-        self.directory.mkdir(parents=True, exist_ok=True)
-        # Own finished files, oldest first, with their sizes: the candidates for deletion.
-        self._files: deque[tuple[Path, int]] = deque()
+        # The writer's stock of own finished files, oldest first (set up by _prepare).
+        self._prepared = False
+        self._files: list[_OwnFile] = []
         self._files_bytes = 0
-        for p in recording_files(self.directory):
-            with contextlib.suppress(OSError):
-                self._add_finished(p, p.stat().st_size)
-        self._stamp, self._seq = self._session_name()
-        self._open_next(strict=True)
+        self._stop_bytes = 0
+        self._stamp = ""
+        self._seq = 0
         self._thread = threading.Thread(target=self._run, name="wheelassist-blackbox", daemon=True)
         self._thread.start()
+        atexit.register(self._close_at_exit)
 
     # ------------------------------------------------------------- the control loop's side
 
@@ -519,31 +706,56 @@ class BlackBoxRecorder(Recorder):
         """A copy of the counters, safe to read while the writer runs."""
         return dataclasses.replace(self.stats, write_errors=dict(self.stats.write_errors))
 
+    def wait_started(self, timeout_s: float) -> bool:
+        """Wait at most ``timeout_s`` for the writer's start (the directory taken stock of and
+        the first file opened, or the attempt failed: see ``stats``). For tests and status
+        lines: recording needs no one to wait."""
+        return self._started.wait(timeout_s)
+
+    @property
+    def finished(self) -> bool:
+        """``close()`` has run and the writer ended: everything recorded is in a finished file,
+        marked as a gap, or counted (False while a stalled disk still holds the writer)."""
+        return self._closed and not self._thread.is_alive()
+
     def close(self, timeout_s: float | None = None) -> None:
-        """Drain the queue (for at most ``timeout_s``), finish the file, stop the thread."""
+        """Drain the queue, finish the file, stop the writer: within about ``timeout_s``
+        (default ``close_timeout_s``; None or inf: however long it takes), whatever the disk
+        does. ``finished`` says whether the writer got there in time."""
         if self._closed:
             return
         self._closed = True
+        with contextlib.suppress(Exception):
+            atexit.unregister(self._close_at_exit)
         if self._lost_n:
             # Drops with no frame after them: the writer marks them at the end.
             with contextlib.suppress(Exception):
                 self._queue_gap()
         wait_s = self._close_timeout_s if timeout_s is None else timeout_s
-        self._close_deadline = self._clock() + wait_s
+        wait_s = max(0.0, wait_s) if not math.isnan(wait_s) else 0.0
+        join_s = wait_s if math.isfinite(wait_s) else None
+        self._close_deadline = self._clock() + wait_s - min(_FINISH_RESERVE_S, wait_s / 4)
         self._closing = True
         self._wake.set()
-        self._thread.join(wait_s + _CLOSE_GRACE_S)
+        self._thread.join(join_s)
         if self._thread.is_alive():
             log.error(
                 "black-box writer still busy %.1f s after close (disk stalled?): "
                 "the last file may be unfinished",
-                wait_s + _CLOSE_GRACE_S,
+                wait_s,
             )
+
+    def _close_at_exit(self) -> None:
+        """A recorder the program did not close is closed as the interpreter exits (bounded),
+        so that an early exit still leaves a finished file."""
+        with contextlib.suppress(Exception):
+            self.close()
 
     # ---------------------------------------------------------------------- writer thread
 
     def _run(self) -> None:
         try:
+            self._start()
             while True:
                 closing = self._closing
                 self._drain()
@@ -558,10 +770,45 @@ class BlackBoxRecorder(Recorder):
             log.exception("black-box writer failed; recording stopped")
             if self._file is not None:
                 self._file.abandon()
+        finally:
+            self._started.set()
+
+    def _start(self) -> None:
+        """The writer's first work: the codec, the directory and what earlier sessions left
+        in it, and the session's first file at once (so that a failing disk shows at start),
+        unless close came before anything was recorded: then no file at all."""
+        codec = self._codec_given if self._codec_given is not None else _default_codec()
+        self._log_id = codec.arbitration_id(LOG_EVENT)
+        self._status_id = codec.arbitration_id(ASSIST_STATUS)
+        self._codec = codec
+        if self._prepare() and (self._queue or not self._closing):
+            self._open_next()
+        self._started.set()
+
+    def _prepare(self) -> bool:
+        """Create the directory and take stock of the own files earlier sessions left (once;
+        on failure noted, and tried again with the next file)."""
+        if self._prepared:
+            return True
+        try:
+            os.makedirs(self.directory, exist_ok=True)
+            found = _scan_own_files(self.directory)
+        except OSError as exc:
+            self._note_error(exc, f"preparing {self.directory}")
+            self._schedule_retry()
+            return False
+        for own in found:
+            self._add_finished(own)
+        self._stamp, self._seq = self._session_name()
+        self._prepared = True
+        self._update_rotation()
+        self._keep_room(0)
+        return True
 
     def _close_gaps(self) -> None:
         """At close: what is still queued is lost; mark every loss as the open file's last
-        record, then finish it. Without a file (or if finishing fails) only count it."""
+        record (in one last file if none is open), then finish it. If no file can take the
+        marker, only count it."""
         q = self._queue
         left = 0
         pending = self._pending
@@ -576,6 +823,8 @@ class BlackBoxRecorder(Recorder):
         if left:
             self.stats.dropped_at_close += left
             log.error("black-box close: %d frames not written in time", left)
+        if self._pending.frames and self._file is None and self._clock() < self._close_deadline:
+            self._open_next()  # whatever the backoff: this is the losses' last chance of a mark
         f = self._file
         if self._pending.frames and f is not None:
             self._write_gap(f, None)
@@ -635,13 +884,21 @@ class BlackBoxRecorder(Recorder):
             return
         if f.unsynced == 1 and not f.unsynced_markers:
             self._dirty_since = self._clock()
-        if f.size() >= self._max_file_bytes:
+        if not f.stop and self._holds_stop(msg):
+            self._tag_stop(f)
+        self._after_write(f)
+
+    def _after_write(self, f: _LogFile) -> None:
+        """Rotate at the size; past the total bound, make room by deleting the oldest."""
+        size = f.size()
+        if size >= self._rotate_bytes:
             self._file = None
-            ok = self._retire(f, None)
-            if ok:
+            if self._retire(f, None):
                 self._open_next()
             else:
                 self._schedule_retry()
+        elif self._files_bytes + size > self._max_total_bytes:
+            self._keep_total(size)
 
     def _lose_to_write_error(self, msg: can.Message) -> None:
         self.stats.dropped_write_error += 1
@@ -652,6 +909,7 @@ class BlackBoxRecorder(Recorder):
         """Write the pending losses' marker into ``f``, before a frame at ``next_s`` (None: as
         the file's last record). False if the file failed: it is retired and the losses stay
         pending (with the file's own)."""
+        assert self._codec is not None
         gap = self._pending
         # The first lost frame's time, kept between the records around it: time order.
         t = gap.first_s if gap.first_s is not None else next_s
@@ -717,18 +975,21 @@ class BlackBoxRecorder(Recorder):
         self.stats.max_flush_s = max(self.stats.max_flush_s, dt)
         size = f.size()
         self.stats.bytes_written = self._closed_bytes + size
-        self.stats.bytes_on_disk = self._files_bytes + size
         self._retry_i = 0
+        self._keep_room(size)
 
     def _fail(self, exc: OSError) -> None:
         f = self._file
         self._file = None
         if f is not None:
             self._retire(f, exc)
-        self._schedule_retry()
+        if self._room_can_be_made(exc):
+            self._retry_at = self._clock()  # the next frame deletes the oldest and goes on
+        else:
+            self._schedule_retry()
 
     def _schedule_retry(self) -> None:
-        delay = self._backoff_s[min(self._retry_i, len(self._backoff_s) - 1)]
+        delay = min(MAX_RETRY_S, self._backoff_s[min(self._retry_i, len(self._backoff_s) - 1)])
         self._retry_i += 1
         self._retry_at = self._clock() + delay
 
@@ -737,11 +998,6 @@ class BlackBoxRecorder(Recorder):
         self.stats.write_errors[name] = self.stats.write_errors.get(name, 0) + 1
         then = "; frames are dropped and counted until a fresh file works" if dropping else ""
         self._errlog.log(logging.ERROR, f"oserror:{name}", f"black box: {what} failed: {exc}{then}")
-
-    def _add_finished(self, path: Path, size: int) -> None:
-        self._files.append((path, size))
-        self._files_bytes += size
-        self.stats.bytes_on_disk = self._files_bytes
 
     def _retire(self, f: _LogFile, exc: OSError | None) -> bool:
         """Close ``f``: finish it if ``exc`` is None, else (or if finishing fails) abandon it,
@@ -766,13 +1022,175 @@ class BlackBoxRecorder(Recorder):
             self.stats.files_abandoned += 1
             return False
         try:
-            size = f.path.stat().st_size
+            st = os.lstat(f.path)
+            size, ino = st.st_size, st.st_ino
         except OSError:
-            size = 0
-        self._add_finished(f.path, size)
+            size, ino = 0, None
+        self._add_finished(_OwnFile(f.path.name, size, ino, f.stop))
         self._closed_bytes += size
         self.stats.bytes_written = self._closed_bytes
         return exc is None
+
+    # ------------------------------------------------------ stops, space and deletion
+
+    def _holds_stop(self, msg: can.Message) -> bool:
+        """Whether ``msg`` is the daemon's own record of a stop or a latching fault (see the
+        module docstring). Never raises: a frame it cannot judge is not one."""
+        arb = msg.arbitration_id
+        if arb != self._status_id and arb != self._log_id:
+            return False
+        try:
+            if msg.is_rx or msg.is_extended_id or len(msg.data) != 8:
+                return False
+            assert self._codec is not None
+            name = ASSIST_STATUS if arb == self._status_id else LOG_EVENT
+            values = self._codec.decode_values(name, bytes(msg.data))
+            if isinstance(values, str):
+                return False
+            if name == ASSIST_STATUS:
+                return int(values["Mode"]) in _STOP_MODES
+            kind = int(values["Kind"])
+            if kind == LogKind.SHUTDOWN:
+                return True
+            return kind == LogKind.FAULT_RAISED and int(values["Code"]) in _LATCHING_BITS
+        except Exception:
+            return False
+
+    def _tag_stop(self, f: _LogFile) -> None:
+        """``f`` holds a stop or a latching fault: keep it within the reserved share, and give
+        it the stop tag at once, which is all a restart (or a power cut) needs to know it."""
+        f.stop = True
+        self.stats.stop_files += 1
+        name = _stop_name(f.path.name)
+        if name is None:
+            return
+        new = f.path.with_name(name)
+        try:
+            if os.path.lexists(new):
+                raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(new))
+            os.rename(f.path, new)
+        except OSError as exc:
+            # Kept this session all the same; only a restart would not know it.
+            self._note_error(exc, f"tagging {f.path.name} as holding a stop", dropping=False)
+            return
+        f.path = new
+        self.stats.current_file = str(new)
+        self._sync_directory()
+        log.info("black box: %s holds a stop or a latching fault: kept as %s", f.path.name, name)
+
+    def _add_finished(self, own: _OwnFile) -> None:
+        self._files.append(own)
+        self._files_bytes += own.size
+        if own.stop:
+            self._stop_bytes += own.size
+        self.stats.bytes_on_disk = self._files_bytes
+
+    def _forget(self, i: int) -> _OwnFile:
+        own = self._files.pop(i)
+        self._files_bytes -= own.size
+        if own.stop:
+            self._stop_bytes -= own.size
+        self.stats.bytes_on_disk = self._files_bytes
+        return own
+
+    def _reserve_bytes(self) -> int:
+        fs = self._fs_total_bytes
+        budget = self._max_total_bytes if fs is None else min(self._max_total_bytes, fs)
+        return int(RESERVED_SHARE * budget)
+
+    def _oldest_deletable(self) -> int | None:
+        """The index of the file to delete next: the oldest without a stop, or, while the files
+        with one (the open file included) take more than their reserved share, the oldest of
+        those if it is older. None if there is none."""
+        files = self._files
+        plain = next((i for i, own in enumerate(files) if not own.stop), None)
+        f = self._file
+        stop_bytes = self._stop_bytes + (f.size() if f is not None and f.stop else 0)
+        if stop_bytes <= self._reserve_bytes():
+            return plain
+        stop = next((i for i, own in enumerate(files) if own.stop), None)
+        return min((i for i in (plain, stop) if i is not None), default=None)
+
+    def _delete_oldest(self, why: str) -> int | None:
+        """Delete the oldest deletable own file; the bytes it freed (0 if it was gone or no
+        longer ours, and only forgotten), or None if none could be deleted."""
+        i = self._oldest_deletable()
+        if i is None:
+            return None
+        own = self._files[i]
+        try:
+            deleted = _unlink_own(self.directory, own)
+        except FileNotFoundError:
+            deleted = False
+        except OSError as exc:
+            self._note_error(exc, f"deleting {own.name}", dropping=False)
+            return None
+        self._forget(i)
+        if not deleted:
+            return 0
+        self.stats.files_deleted += 1
+        if why == _DISK_FULL:
+            self.stats.files_deleted_for_space += 1
+            self._errlog.log(
+                logging.WARNING,
+                "space",
+                f"black box: disk full: deleted {own.name} ({own.size} bytes), the oldest of "
+                "its own recordings, to keep the newest",
+            )
+        return own.size
+
+    def _keep_total(self, current_bytes: int) -> None:
+        """Delete the oldest while the total with the open file's exceeds ``max_total_mb``."""
+        while self._files_bytes + current_bytes > self._max_total_bytes:
+            if self._delete_oldest("the total bound") is None:
+                break
+
+    def _keep_room(self, current_bytes: int) -> None:
+        """The total bound, and one rotation's worth free on the file system: deleting before
+        a write fails is what keeps an ``fsync`` ENOSPC (which loses data) from happening."""
+        self._keep_total(current_bytes)
+        free = self._free_bytes()
+        freed = 0
+        # The freed bytes are counted, not re-measured: a file system may free them lazily.
+        while free is not None and free + freed < self._rotate_bytes:
+            got = self._delete_oldest(_DISK_FULL)
+            if got is None:
+                break
+            freed += got
+
+    def _free_bytes(self) -> int | None:
+        """What the file system has free for us (0 without a free inode); None if unknown."""
+        try:
+            st = os.statvfs(self.directory)
+        except OSError:
+            return None
+        self._fs_total_bytes = st.f_blocks * st.f_frsize
+        if st.f_files > 0 and st.f_favail == 0:
+            return 0
+        return int(st.f_bavail * st.f_frsize)
+
+    def _update_rotation(self) -> None:
+        self._free_bytes()
+        self._rotate_bytes = _rotation_bytes(
+            self._max_file_bytes, self._max_total_bytes, self._fs_total_bytes
+        )
+
+    def _space_error(self, exc: OSError) -> bool:
+        """An error deleting recordings can cure: EDQUOT, or ENOSPC with the file system short
+        of a rotation's worth (or not saying). An ENOSPC on a file system with room is not."""
+        if exc.errno == errno.EDQUOT:
+            return True
+        if exc.errno != errno.ENOSPC:
+            return False
+        free = self._free_bytes()
+        return free is None or free < self._rotate_bytes
+
+    def _make_room(self, exc: OSError) -> bool:
+        """After ``exc``: True if deleting the oldest deletable file may let the write through."""
+        return self._space_error(exc) and self._delete_oldest(_DISK_FULL) is not None
+
+    def _room_can_be_made(self, exc: OSError) -> bool:
+        return self._space_error(exc) and self._oldest_deletable() is not None
 
     # ------------------------------------------------------------------- files and names
 
@@ -780,7 +1198,8 @@ class BlackBoxRecorder(Recorder):
         now = _stamp(self._wall_clock())
         if not self._files:
             return now, 0
-        m = NAME_RE.match(self._files[-1][0].name)
+        newest = self._files[-1].name
+        m = NAME_RE.match(newest)
         assert m is not None
         stamp, seq = m.group(1), int(m.group(2))
         if stamp < now:
@@ -789,7 +1208,7 @@ class BlackBoxRecorder(Recorder):
             log.warning(
                 "black box: newest recording %s is later than the clock (%s UTC); "
                 "continuing its name so that name order stays recording order",
-                self._files[-1][0].name,
+                newest,
                 now,
             )
         return stamp, seq
@@ -802,77 +1221,60 @@ class BlackBoxRecorder(Recorder):
         name = f"{FILE_PREFIX}-{self._stamp}-{self._seq:0{SEQ_DIGITS}d}.{self._fmt}"
         return self.directory / name
 
-    def _prune(self) -> None:
-        """Delete own oldest files while their total exceeds the bound (the open one is not
-        in the list: it is never deleted)."""
-        while self._files and self._files_bytes > self._max_total_bytes:
-            path, size = self._files[0]
-            try:
-                path.unlink()
-            except FileNotFoundError:
-                pass
-            except OSError as exc:
-                self._note_error(exc, f"deleting {path.name}", dropping=False)
-                break
-            else:
-                self.stats.files_deleted += 1
-            self._files.popleft()
-            self._files_bytes -= size
-        self.stats.bytes_on_disk = self._files_bytes
-
-    def _open_next(self, *, strict: bool = False) -> _LogFile | None:
-        """Start the next file; on failure note it and schedule a retry (``strict``: raise)."""
-        self._prune()
+    def _open_next(self) -> _LogFile | None:
+        """Start the next file, deleting the oldest first where space needs it; on failure
+        note it and schedule a retry."""
+        if not self._prepare():
+            return None
         # Someone may have removed the directory under us; its creation errors show at open.
         with contextlib.suppress(OSError):
-            self.directory.mkdir(parents=True, exist_ok=True)
+            os.makedirs(self.directory, exist_ok=True)
+        self._update_rotation()
+        self._keep_room(0)
         for _ in range(100):
             path = self._next_path()
-            mono_s = self._clock()
-            wall = datetime.fromtimestamp(self._wall_clock(), UTC).isoformat(
-                timespec="milliseconds"
-            )
-            anchor = f"wheelassist black box: wall clock {wall} = monotonic {mono_s:.6f} s"
             try:
-                raw = self._opener(path)
+                f = self._create(path)
             except FileExistsError:
                 continue
             except OSError as exc:
-                if strict:
-                    raise
+                if self._make_room(exc):
+                    continue
                 self._note_error(exc, f"creating {path.name}")
-                self._schedule_retry()
-                return None
-            f: _LogFile | None = None
-            try:
-                f = _LogFile(path, self._fmt, raw, (anchor, mono_s))
-                # From its first moment on disk the file is a valid, readable log (BLF header).
-                f.sync()
-            except OSError as exc:
-                if f is not None:
-                    f.abandon()
-                with contextlib.suppress(Exception):
-                    raw.close()
-                with contextlib.suppress(OSError):
-                    path.unlink()
-                if strict:
-                    raise
-                self.stats.files_abandoned += 1
-                self._note_error(exc, f"starting {path.name}")
                 self._schedule_retry()
                 return None
             self._sync_directory()
             self._file = f
             self.stats.files_written += 1
             self.stats.current_file = str(path)
-            log.info("recording to %s (%s)", path, anchor)
             return f
         taken = FileExistsError(errno.EEXIST, f"100 names in a row taken in {self.directory}")
-        if strict:
-            raise taken
         self._note_error(taken, f"naming a file in {self.directory}")
         self._schedule_retry()
         return None
+
+    def _create(self, path: Path) -> _LogFile:
+        """A new file at ``path``, made durable with its header (from its first moment on
+        disk the file is a valid, readable log); nothing is left of it if that fails."""
+        mono_s = self._clock()
+        wall = datetime.fromtimestamp(self._wall_clock(), UTC).isoformat(timespec="milliseconds")
+        anchor = f"wheelassist black box: wall clock {wall} = monotonic {mono_s:.6f} s"
+        raw = self._opener(path)
+        f: _LogFile | None = None
+        try:
+            f = _LogFile(path, self._fmt, _RoomRaw(raw, self._make_room), (anchor, mono_s))
+            f.sync()
+        except OSError:
+            if f is not None:
+                f.abandon()
+            with contextlib.suppress(Exception):
+                raw.close()
+            with contextlib.suppress(OSError):
+                path.unlink()
+            self.stats.files_abandoned += 1
+            raise
+        log.info("recording to %s (%s)", path, anchor)
+        return f
 
     def _sync_directory(self) -> None:
         """Make the new file's directory entry durable too, not only its contents."""

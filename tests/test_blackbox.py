@@ -10,6 +10,7 @@ import errno
 import io
 import itertools
 import logging
+import math
 import os
 import threading
 import time
@@ -342,6 +343,7 @@ def test_frame_readable_within_flush_interval_while_open(
     flush_s = 0.2
     r = BlackBoxRecorder(config(tmp_path, format=fmt, flush_interval_s=flush_s))
     try:
+        assert r.wait_started(5.0)  # the writer opens the file, not the constructor
         path = Path(r.stats.current_file)
         sent = frames(3)
         fsyncs.clear()
@@ -367,6 +369,7 @@ def test_frame_readable_within_flush_interval_while_open(
 
 def test_torn_blf_tail_keeps_the_durable_prefix(tmp_path: Path) -> None:
     r = BlackBoxRecorder(config(tmp_path, format="blf", flush_interval_s=0.05))
+    assert r.wait_started(5.0)
     path = Path(r.stats.current_file)
     first, second = frames(40), frames(40, start=40)
     for m in first:
@@ -477,6 +480,7 @@ def test_fsync_eio_and_unwritable_new_file_are_survived(
         opener=opener,
         retry_backoff_s=(0.02,),
     )
+    assert r.wait_started(5.0)  # the first file is open before the disk fails
     sent = frames(300)
     fail["fsync"] = fail["create"] = True
     for m in sent[:100]:
@@ -560,19 +564,52 @@ def test_record_never_raises(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------- start and close
 
 
-def test_constructor_raises_oserror_when_it_cannot_record(tmp_path: Path) -> None:
+def test_a_recorder_that_cannot_record_reports_it_and_never_raises(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    # The constructor touches no file: a directory or a file that cannot be created is the
+    # writer's to report (logged, counted by errno, the frames counted lost), not an exception
+    # in the caller's thread.
+    caplog.set_level(logging.ERROR, logger="wheelassist.blackbox")
     blocker = tmp_path / "file"
     blocker.write_text("")
-    with pytest.raises(OSError):
-        BlackBoxRecorder(dataclasses.replace(Recording(), directory=str(blocker / "sub")))
+    r = BlackBoxRecorder(dataclasses.replace(Recording(), directory=str(blocker / "sub")))
+    assert r.wait_started(5.0)
+    for m in frames(10):
+        r.record(m)
+    r.close()
+    assert r.finished
+    assert r.stats.write_errors.get("ENOTDIR", 0) >= 1
+    assert r.stats.dropped_write_error == r.stats.gap_frames_unmarked == 10
+    assert any(str(blocker / "sub") in rec.getMessage() for rec in caplog.records)
 
     def refuse(path: Path) -> io.RawIOBase:
         raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
 
-    before = {t.name for t in threading.enumerate()}
-    with pytest.raises(PermissionError):
-        BlackBoxRecorder(config(tmp_path), opener=refuse)
-    assert "wheelassist-blackbox" not in {t.name for t in threading.enumerate()} - before
+    r = BlackBoxRecorder(config(tmp_path), opener=refuse)
+    assert r.wait_started(5.0)
+    assert r.stats.write_errors.get("EACCES", 0) >= 1 and r.stats.current_file == ""
+    r.close()
+    assert r.finished and recording_files(r.directory) == []
+
+
+@pytest.mark.parametrize(
+    ("change", "kw"),
+    [
+        ({"format": "mf4"}, {}),
+        ({"directory": ""}, {}),
+        ({"directory": "a\0b"}, {}),
+        ({"max_total_mb": math.nan}, {}),
+        ({}, {"retry_backoff_s": (0.1, 5.0)}),  # a retry must come within a second
+        ({}, {"retry_backoff_s": ()}),
+        ({}, {"close_timeout_s": math.inf}),
+    ],
+)
+def test_arguments_no_writer_could_use_are_refused_at_once(
+    tmp_path: Path, change: dict[str, object], kw: dict[str, object]
+) -> None:
+    with pytest.raises(ValueError):
+        BlackBoxRecorder(dataclasses.replace(config(tmp_path), **change), **kw)  # type: ignore[arg-type]
 
 
 def test_close_drains_everything_queued(tmp_path: Path) -> None:
@@ -591,6 +628,7 @@ def test_close_drains_everything_queued(tmp_path: Path) -> None:
 def test_close_is_bounded_on_a_stalled_disk(tmp_path: Path) -> None:
     disk = Disk()
     r = BlackBoxRecorder(config(tmp_path, format="log"), opener=disk.opener)
+    assert r.wait_started(5.0)
     disk.gate = threading.Event()
     for m in frames(5000):  # more than the 64 KiB buffer: the writer blocks on the card
         r.record(m)

@@ -157,9 +157,12 @@ def recorder(tmp_path: Path, fmt: str, disk: Disk, clock: Clock, **kw: Any) -> B
         flush_interval_s=0.05,
         queue_frames=kw.pop("queue_frames", 100),
     )
-    return BlackBoxRecorder(
+    r = BlackBoxRecorder(
         cfg, opener=disk.opener, clock=clock, retry_backoff_s=(1.0,), log_interval_s=60.0, **kw
     )
+    # The writer opens the first file on its own; a test that holds the disk holds it after.
+    assert r.wait_started(5.0)
+    return r
 
 
 def advance_until(clock: Clock, pred: Callable[[], bool], timeout_s: float = 5.0) -> bool:
