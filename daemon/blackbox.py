@@ -1112,8 +1112,8 @@ class BlackBoxRecorder(Recorder):
         return min((i for i in (plain, stop) if i is not None), default=None)
 
     def _delete_oldest(self, why: str) -> int | None:
-        """Delete the oldest deletable own file; the bytes it freed (0 if it was gone or no
-        longer ours, and only forgotten), or None if none could be deleted."""
+        """Delete the oldest deletable own file; the bytes it freed (0 if it was gone, no longer
+        ours or could not be deleted, and is only forgotten), or None if there is none."""
         i = self._oldest_deletable()
         if i is None:
             return None
@@ -1123,8 +1123,10 @@ class BlackBoxRecorder(Recorder):
         except FileNotFoundError:
             deleted = False
         except OSError as exc:
-            self._note_error(exc, f"deleting {own.name}", dropping=False)
-            return None
+            # Tried once: a file it cannot delete is no longer its to count or to retry (a
+            # retry for every frame over the bound would only load the writer).
+            self._note_error(exc, f"deleting {own.name} (left, no longer counted)", dropping=False)
+            deleted = False
         self._forget(i)
         if not deleted:
             return 0

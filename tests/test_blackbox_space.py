@@ -413,6 +413,34 @@ def test_an_fsync_enospc_costs_only_the_unsynced_frames_marked_and_no_backoff(
     assert [number(m) for m in back if not is_gap(m)][-100:] == list(range(100, 200))
 
 
+def test_an_own_file_it_cannot_delete_is_reported_once_and_left(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, closing: list[BlackBoxRecorder]
+) -> None:
+    d = tmp_path / "rec"
+    d.mkdir()
+    stuck = old_session_file(d, "wheelassist-20200101-000000-000001.log", 10_000)
+    attempts: list[str] = []
+    real_unlink = os.unlink
+
+    def unlink(path: Any, *args: Any, **kw: Any) -> None:
+        if os.fsdecode(path) == stuck.name:
+            attempts.append(stuck.name)
+            raise PermissionError(errno.EPERM, os.strerror(errno.EPERM))
+        real_unlink(path, *args, **kw)
+
+    monkeypatch.setattr(os, "unlink", unlink)
+    r = BlackBoxRecorder(config(d, format="log", max_file_mb=0.01, max_total_mb=0.08))
+    closing.append(r)
+    sent = frames(4000)
+    feed(r, sent)
+    r.close()
+    assert attempts == [stuck.name] and stuck.exists()
+    assert r.stats.write_errors == {"EPERM": 1}
+    assert r.stats.frames_written == len(sent) and r.stats.files_deleted > 0
+    rest = [m for p in recording_files(d) if p != stuck for m in read_recording(p).frames]
+    assert_newest_tail(rest, sent)
+
+
 # ------------------------------------------------------------------------ reserved share
 
 
