@@ -36,16 +36,18 @@ name's time and sequence, so the name order stays the recording order.
 Space. The recorder deletes only its own files: regular files (``lstat``, never following a
 symlink; looked up and unlinked relative to the directory's descriptor, and only if still the
 inode it recorded) whose name matches ``NAME_RE``, never the file being written. Oldest first,
-with one exception: a file that holds a stop or a latching fault (the daemon's own
-``AssistStatus`` with Mode Stopping or Fault, a ``LogEvent`` FaultRaised of a latching fault,
-or ShutdownRequested, all of which the recorder sees as it writes them) is renamed at once with
-the ``-stop`` tag, and such files are deleted only while together (the open file included)
-they take more than ``RESERVED_SHARE`` of the budget (``max_total_mb``, or the file system's
-size if smaller), then oldest first among them. The tag is in the name, so a restart knows them
-without reading a file, and ``daemon.replay`` still takes a directory in name order. An ENOSPC
-while the file system still reports a rotation's worth free (an error deleting cannot cure) and
-an EDQUOT or ENOSPC with nothing deletable left are handled as any failing disk: the frames are
-lost and marked.
+with one exception: a file that holds a stop or a latching fault is renamed at once with the
+``-stop`` tag, and such files are deleted only while together (the open file included) they
+take more than ``RESERVED_SHARE`` of the budget (``max_total_mb``, or the file system's size
+if smaller), then oldest first among them. The recorder knows them from the daemon's own
+frames as it writes them: an ``AssistStatus`` with Mode Fault, or Stopping (but for the stop
+of a switch-off at rest), a ``LogEvent`` FaultRaised of a latching fault, or a
+ShutdownRequested while the last ``AssistState`` had the chair moving at 0.05 m/s or more (a
+routine switch-off at rest ends every session and would fill the share). The tag is in the
+name, so a restart knows them without reading a file, and ``daemon.replay`` still takes a
+directory in name order. An ENOSPC while the file system still reports a rotation's worth
+free (an error deleting cannot cure) and an EDQUOT or ENOSPC with nothing deletable left are
+handled as any failing disk: the frames are lost and marked.
 
 Timestamps are the daemon's monotonic seconds and are kept absolute in every format: BLF and
 ASC normally store times relative to the first frame (with the absolute start only at 1 ms
@@ -126,7 +128,7 @@ from can.io.canutils import CanutilsLogWriter
 from can.io.csv import CSVWriter
 from can.io.generic import MessageWriter
 
-from daemon.core import GAP_FRAMES_MAX, GAP_SPAN_MAX_S, LogKind
+from daemon.core import GAP_FRAMES_MAX, GAP_SPAN_MAX_S, START_FRESH, LogKind
 from daemon.faults import Fault
 from daemon.logsetup import RateLimitedLog
 from daemon.sections import Recording
@@ -168,7 +170,9 @@ _FINISH_RESERVE_S = 0.25
 Opener = Callable[[Path], io.RawIOBase]
 LOG_EVENT = "LogEvent"
 ASSIST_STATUS = "AssistStatus"
-_STOP_MODES = frozenset({int(Mode.STOPPING), int(Mode.FAULT)})
+ASSIST_STATE = "AssistState"
+# A switch-off at this estimated speed or more is a stop worth keeping; below, routine.
+_MOVING_MPS = 0.05
 _LATCHING_BITS = frozenset(int(f) for f in Fault if f.latching)
 _DISK_FULL = "disk full"
 
@@ -641,7 +645,9 @@ class BlackBoxRecorder(Recorder):
         # Loading the DBC reads a file too: the writer does it (_start).
         self._codec_given = codec
         self._codec: Codec | None = None
-        self._log_id = self._status_id = -1
+        self._log_id = self._status_id = self._state_id = -1
+        self._speed_mps = 0.0  # the daemon's last AssistState Speed, magnitude
+        self._shutdown_at_rest = False  # a ShutdownRequested came with the chair at rest
         self._closing = False
         self._closed = False
         self._close_deadline = math.inf
@@ -780,6 +786,7 @@ class BlackBoxRecorder(Recorder):
         codec = self._codec_given if self._codec_given is not None else _default_codec()
         self._log_id = codec.arbitration_id(LOG_EVENT)
         self._status_id = codec.arbitration_id(ASSIST_STATUS)
+        self._state_id = codec.arbitration_id(ASSIST_STATE)
         self._codec = codec
         if self._prepare() and (self._queue or not self._closing):
             self._open_next()
@@ -884,7 +891,7 @@ class BlackBoxRecorder(Recorder):
             return
         if f.unsynced == 1 and not f.unsynced_markers:
             self._dirty_since = self._clock()
-        if not f.stop and self._holds_stop(msg):
+        if self._holds_stop(msg) and not f.stop:
             self._tag_stop(f)
         self._after_write(f)
 
@@ -1037,24 +1044,41 @@ class BlackBoxRecorder(Recorder):
         """Whether ``msg`` is the daemon's own record of a stop or a latching fault (see the
         module docstring). Never raises: a frame it cannot judge is not one."""
         arb = msg.arbitration_id
-        if arb != self._status_id and arb != self._log_id:
+        if arb != self._status_id and arb != self._log_id and arb != self._state_id:
             return False
         try:
             if msg.is_rx or msg.is_extended_id or len(msg.data) != 8:
                 return False
-            assert self._codec is not None
-            name = ASSIST_STATUS if arb == self._status_id else LOG_EVENT
-            values = self._codec.decode_values(name, bytes(msg.data))
-            if isinstance(values, str):
-                return False
-            if name == ASSIST_STATUS:
-                return int(values["Mode"]) in _STOP_MODES
-            kind = int(values["Kind"])
-            if kind == LogKind.SHUTDOWN:
-                return True
-            return kind == LogKind.FAULT_RAISED and int(values["Code"]) in _LATCHING_BITS
+            return self._judge_own(arb, bytes(msg.data))
         except Exception:
             return False
+
+    def _judge_own(self, arb: int, data: bytes) -> bool:
+        """The daemon's own AssistState, AssistStatus or LogEvent: a stop or a latching fault?
+        Keeps the last estimated speed, and whether a switch-off came at rest: the stop that
+        follows one is routine, and every session ends with it."""
+        assert self._codec is not None
+        if arb == self._state_id:
+            state = self._codec.decode_values(ASSIST_STATE, data)
+            if not isinstance(state, str):
+                self._speed_mps = abs(float(state["Speed"]))
+            return False
+        if arb == self._status_id:
+            status = self._codec.decode_values(ASSIST_STATUS, data)
+            if isinstance(status, str):
+                return False
+            mode = int(status["Mode"])
+            return mode == Mode.FAULT or (mode == Mode.STOPPING and not self._shutdown_at_rest)
+        event = self._codec.decode_values(LOG_EVENT, data)
+        if isinstance(event, str):
+            return False
+        kind, code = int(event["Kind"]), int(event["Code"])
+        if kind == LogKind.DAEMON_START and code == START_FRESH:
+            self._shutdown_at_rest = False
+        elif kind == LogKind.SHUTDOWN:
+            self._shutdown_at_rest = self._speed_mps < _MOVING_MPS
+            return not self._shutdown_at_rest
+        return kind == LogKind.FAULT_RAISED and code in _LATCHING_BITS
 
     def _tag_stop(self, f: _LogFile) -> None:
         """``f`` holds a stop or a latching fault: keep it within the reserved share, and give
@@ -1073,10 +1097,10 @@ class BlackBoxRecorder(Recorder):
             # Kept this session all the same; only a restart would not know it.
             self._note_error(exc, f"tagging {f.path.name} as holding a stop", dropping=False)
             return
+        log.info("black box: %s holds a stop or a latching fault: kept as %s", f.path.name, name)
         f.path = new
         self.stats.current_file = str(new)
         self._sync_directory()
-        log.info("black box: %s holds a stop or a latching fault: kept as %s", f.path.name, name)
 
     def _add_finished(self, own: _OwnFile) -> None:
         self._files.append(own)

@@ -45,6 +45,7 @@ LOG_EVENT = CODEC.arbitration_id("LogEvent")
 STATUS = CODEC.arbitration_id("AssistStatus")
 T0_S = 5000.0
 STEP_S = 0.001
+OWN_IDS = {STATUS, LOG_EVENT, CODEC.arbitration_id("AssistState")}
 OLD_LINE = b"(1.000000) can0 123#00 R\n"  # 25 bytes of a valid candump log
 
 
@@ -181,8 +182,19 @@ def status(i: int, mode: Mode, *, rx: bool = False) -> can.Message:
     )
 
 
+def own(i: int, name: str, values: dict[str, float], *, rx: bool = False) -> can.Message:
+    """The daemon's own ``name`` frame (``rx``: someone else's on the bus) in frame i's place."""
+    return can.Message(
+        timestamp=T0_S + i * STEP_S,
+        arbitration_id=CODEC.arbitration_id(name),
+        is_extended_id=False,
+        data=CODEC.encode(name, values, 0),
+        is_rx=rx,
+    )
+
+
 def number(m: can.Message) -> int:
-    if m.arbitration_id == STATUS:
+    if m.arbitration_id in OWN_IDS:
         return round((m.timestamp - T0_S) / STEP_S)
     return int.from_bytes(bytes(m.data[:4]), "little")
 
@@ -483,6 +495,51 @@ def test_recordings_with_a_stop_are_kept_within_their_share_across_a_restart(
     assert [p for p in files if NAME_RE.match(p.name).group(3)] == tagged  # type: ignore[union-attr]
     rest = [m for p in files if p not in tagged for m in read_recording(p).frames]
     assert_newest_tail(rest, again)
+
+
+def _status(mode: Mode, *, rx: bool = False) -> tuple[str, dict[str, float], bool]:
+    return ("AssistStatus", {"Mode": int(mode), "Profile": 0, "Reliance": 1.0, "FaultBits": 0}, rx)
+
+
+def _state(speed_mps: float) -> tuple[str, dict[str, float], bool]:
+    return ("AssistState", {"Speed": speed_mps, "Heading": 0.0, "YawRate": 0.0}, False)
+
+
+def _event(kind: LogKind, code: int) -> tuple[str, dict[str, float], bool]:
+    return ("LogEvent", {"Kind": int(kind), "Code": code, "Value": 0.0}, False)
+
+
+@pytest.mark.parametrize(
+    ("records", "kept"),
+    [
+        # A switch-off at rest ends every session: its stop is routine.
+        ([_state(0.0), _event(LogKind.SHUTDOWN, 0), _status(Mode.STOPPING)], False),
+        ([_state(0.8), _event(LogKind.SHUTDOWN, 0), _status(Mode.STOPPING)], True),
+        ([_state(0.0), _event(LogKind.SHUTDOWN, 0), _event(LogKind.FAULT_RAISED, 1)], True),
+        ([_status(Mode.STOPPING)], True),  # without a switch-off, a latched fault's stop
+        ([_status(Mode.FAULT)], True),
+        ([_event(LogKind.FAULT_RAISED, 1)], True),  # JOYSTICK_STALE, latching
+        ([_event(LogKind.FAULT_RAISED, 16), _status(Mode.USER_ONLY)], False),  # IMU_STALE
+        ([_status(Mode.FAULT, rx=True)], False),  # another node's frame says nothing
+    ],
+)
+def test_which_recordings_count_as_holding_a_stop(
+    tmp_path: Path,
+    records: list[tuple[str, dict[str, float], bool]],
+    kept: bool,
+    closing: list[BlackBoxRecorder],
+) -> None:
+    r = BlackBoxRecorder(config(tmp_path / "rec", format="log"))
+    closing.append(r)
+    sent = frames(100)
+    for k, (name, values, rx) in enumerate(records):
+        sent[10 + 10 * k] = own(10 + 10 * k, name, values, rx=rx)
+    feed(r, sent)
+    r.close()
+    (path,) = recording_files(r.directory)
+    assert (NAME_RE.match(path.name).group(3) is not None) is kept  # type: ignore[union-attr]
+    assert r.stats.stop_files == int(kept)
+    assert [number(m) for m in read_recording(path).frames] == list(range(100))
 
 
 def test_recordings_with_a_stop_beyond_their_share_go_oldest_first(
