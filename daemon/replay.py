@@ -306,6 +306,7 @@ class ReplayResult:
     damaged_count: int = 0  # all of them
     unresynced: list[str] = field(default_factory=list)  # files reading could not finish
     foreign_files: list[str] = field(default_factory=list)  # of a directory, left out: why
+    missing_files: list[str] = field(default_factory=list)  # black-box files deleted: where
     time_back: list[str] = field(default_factory=list)  # where the log's time went back (kept)
     time_back_count: int = 0
     tampered: list[str] = field(default_factory=list)  # the daemon's frames, invalid (kept)
@@ -425,6 +426,7 @@ class ReplayResult:
             lines.append(f"  damaged records {self.damaged_count}")
             lines += [f"                  {d.describe()}" for d in self.damaged[:5]]
         lines += [f"  foreign file    {f}" for f in self.foreign_files]
+        lines += [f"  missing files   {f}" for f in self.missing_files]
         if self.time_back_count:
             lines.append(f"  time goes back  {self.time_back_count} time(s)")
             lines += [f"                  {t}" for t in self.time_back[:5]]
@@ -908,6 +910,13 @@ class _Replay:
         # Logged counters jump over the lost frames: each sequence is checked afresh.
         self.alive.clear()
 
+    def new_session(self) -> None:
+        """After a gap where another black-box session begins without its start (its first
+        files deleted to make room): the daemon restarted there, so its state starts afresh,
+        unknown until re-established mid-drive."""
+        self.core = self._new_core()
+        self.shutdown = False
+
     def recording_gap(
         self, data: bytes, frames: int, span_s: float, t_s: float, index: int
     ) -> None:
@@ -1180,6 +1189,7 @@ def replay(
     source = LogSource(plan, gap)
     result = ReplayResult(path=str(path))
     result.foreign_files = list(plan.foreign)
+    result.missing_files = list(plan.missing)
     out = _Output(Path(out_dir), codec) if out_dir is not None else None
     try:
         frames = iter(source)
@@ -1268,6 +1278,9 @@ def _run(
         else:
             if msg is gap:
                 state.gap()
+                if source.gap_new_session:
+                    state.new_session()
+                    on_frame = state.core.on_frame
                 held = False
                 continue
             if held:

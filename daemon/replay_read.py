@@ -30,15 +30,14 @@ found, when a BLF damage has no ``LOBJ`` after it, or in a format without resync
 (.trc, .mf4) at a damaged record that is not its last.
 
 Directories. A directory is one recording. If it holds black-box files
-(``daemon.blackbox.NAME_RE``), they are its recording in name order (sessions by their start
-time, files of a session by sequence; a new session may start its clock afresh, see
-``FilePlan.time_resets``); any other log file there is *foreign*. Otherwise its log files are
-ordered by the time of their first frame. A file that holds none of the daemon's own frames
-within its first ``PEEK_FRAMES`` is not a wheelassist recording and is foreign too, and so is a
-black-box file that begins a session after another session but holds no daemon start within
-its first ``PEEK_FRAMES`` (the recorder deletes a session's files only after all older
-sessions' files, so a later session's first file is always there, and opens with the start). Foreign
-files are reported and not replayed; ``--compare`` fails on them (``daemon.replay``).
+(``daemon.blackbox.NAME_RE``), they are its recording in name order (sessions by their start time,
+files of a session by sequence); where a file does not continue the one before it (a new session, or
+files the recorder deleted to make room: it keeps the newest, and files holding a stop longer), the
+state is unknown there, as at a gap, and the clock may start again lower (``FilePlan.time_resets``,
+``FilePlan.missing``); any other log file there is *foreign*. Otherwise its log files are ordered by
+the time of their first frame. A file that holds none of the daemon's own frames within its first
+``PEEK_FRAMES`` is not a wheelassist recording and is foreign too. Foreign files are reported and
+not replayed; ``--compare`` fails on them (``daemon.replay``).
 """
 
 from __future__ import annotations
@@ -164,13 +163,19 @@ def size_of(path: Path) -> int:
 
 @dataclass(slots=True)
 class FilePlan:
-    """The files of a recording in replay order. ``time_resets``: indices of files that start
-    a new black-box session (its clock may start again lower). ``foreign``: log files of the
+    """The files of a recording in replay order. ``time_resets``: indices of files that do not
+    continue the file before them (a new black-box session, or files missing: a gap, and the
+    clock may start again lower); ``missing``: where black-box files are missing, and
+    ``gaps_before`` their indices, ``new_sessions`` those of them that begin another session (the
+    daemon restarted there, its state starts afresh). ``foreign``: log files of the
     directory left out, each with why."""
 
     files: list[Path]
     foreign: list[str] = field(default_factory=list)
     time_resets: set[int] = field(default_factory=set)
+    missing: list[str] = field(default_factory=list)
+    gaps_before: set[int] = field(default_factory=set)
+    new_sessions: set[int] = field(default_factory=set)
 
 
 def plan_files(
@@ -226,18 +231,38 @@ def _candidates(directory: Path) -> list[Path]:
 
 
 def _check_sessions(plan: FilePlan, is_start: Callable[[Any], bool] | None) -> None:
-    """Black-box files: a session that follows another must open with the daemon's start
-    (the recorder deletes a session's files only after every older session's, so its first
-    file is there); one that does not is foreign. Where a session starts, time may go back."""
-    kept: list[Path] = []
-    for p in plan.files:
-        if kept and _session(p.name) != _session(kept[-1].name):
-            if is_start is not None and not _opens_with(p, is_start):
-                plan.foreign.append(f"{p.name}: a new session without the daemon's start")
-                continue
-            plan.time_resets.add(len(kept))
-        kept.append(p)
-    plan.files = kept
+    """Black-box files in name order. A file continues the one before it when it is of the
+    same session (stamp) with the next sequence number. Where it does not, frames are missing
+    or a new session begins: a new session opens with the daemon's start; one that does not
+    had its first files deleted (the recorder deletes its oldest files to make room, keeping
+    those with a stop longer, so any file may be missing). Either way the state is unknown
+    there (replay re-establishes it, a gap) and the clock may start again lower."""
+    for i in range(1, len(plan.files)):
+        prev, p = plan.files[i - 1].name, plan.files[i].name
+        if _continues(prev, p):
+            continue
+        plan.time_resets.add(i)
+        if is_start is None or not _opens_with(plan.files[i], is_start):
+            plan.missing.append(f"before {p}: files missing (a gap: the state is re-established)")
+            plan.gaps_before.add(i)
+            if _stamp(prev) != _stamp(p):
+                plan.new_sessions.add(i)
+
+
+def _stamp(name: str) -> str | None:
+    from daemon.blackbox import NAME_RE
+
+    m = NAME_RE.match(name)
+    return m.group(1) if m else None
+
+
+def _continues(prev: str, name: str) -> bool:
+    from daemon.blackbox import NAME_RE
+
+    a, b = NAME_RE.match(prev), NAME_RE.match(name)
+    if a is None or b is None:
+        return False
+    return a.group(1) == b.group(1) and int(b.group(2)) == int(a.group(2)) + 1
 
 
 def _opens_with(path: Path, is_start: Callable[[Any], bool]) -> bool:
@@ -246,13 +271,6 @@ def _opens_with(path: Path, is_start: Callable[[Any], bool]) -> bool:
         return any(is_start(m) for m in itertools.islice(frames, PEEK_FRAMES))
     finally:
         frames.close()
-
-
-def _session(name: str) -> str:
-    from daemon.blackbox import NAME_RE
-
-    match = NAME_RE.match(name)
-    return match.group(1) if match else name
 
 
 def _peek(path: Path, own_ids: frozenset[int]) -> tuple[float, bool, bool]:
@@ -630,11 +648,12 @@ def _blf_unfinished(path: Path, reader: Any) -> str | None:
 class LogSource:
     """The frames of a recording's files in order, with the byte position for progress.
 
-    A file that ends in a tear keeps its frames before it and ``torn`` says where and why; if
-    more files follow, ``gap`` (when given) is yielded between them, since frames are missing
-    there. ``damage`` collects every file's damaged records, ``unresynced`` the files reading
-    could not finish. ``file_starts`` maps the frame count at which each file after the first
-    began to its index in ``plan.files``.
+    A file that ends in a tear keeps its frames before it and ``torn`` says where and why; if more
+    files follow, ``gap`` (when given) is yielded between them, since frames are missing there, and
+    likewise before a file the plan says has files missing before it (``gap_new_session`` then tells
+    whether the daemon restarted there). ``damage`` collects every file's damaged records,
+    ``unresynced`` the files reading could not finish. ``file_starts`` maps the frame count at which
+    each file after the first began to its index in ``plan.files``.
     """
 
     def __init__(self, plan: FilePlan, gap: Any = None) -> None:
@@ -650,6 +669,7 @@ class LogSource:
         self.current: Path | None = None
         self.last_s = 0.0
         self._gap = gap
+        self.gap_new_session = False
         self._done_bytes = 0
         self._frames: FileFrames | None = None
 
@@ -676,7 +696,13 @@ class LogSource:
                 self.unresynced.append(f"{path.name}: {frames.why}")
             elif frames.why is not None:
                 self.torn.append(f"{path.name}: {frames.why}")
-            if frames.why is not None and self._gap is not None and i + 1 < len(self.files):
+            missing = i + 1 in self.plan.gaps_before
+            if (
+                (frames.why is not None or missing)
+                and self._gap is not None
+                and (i + 1 < len(self.files))
+            ):
+                self.gap_new_session = i + 1 in self.plan.new_sessions
                 self.yielded += 1
                 self._gap.timestamp = self.last_s  # in time order, as every frame
                 yield self._gap

@@ -434,7 +434,7 @@ def test_a_foreign_file_between_two_drives_is_reported_and_fails(
     assert rc == 1 and "foreign file" in out and "other-tool.blf" in out
 
 
-def test_a_new_session_must_open_with_the_daemons_start(
+def test_a_new_session_opens_with_the_daemons_start_or_follows_missing_files(
     cfg: Config, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     faults = _frames(DATA / "faults.blf")
@@ -443,18 +443,30 @@ def test_a_new_session_must_open_with_the_daemons_start(
     d = tmp_path / "sessions"
     d.mkdir()
     _write(d / BB.format(0), _frames(ROUTE))
-    later = "wheelassist-20260102-000000-000000.blf"
+    later = "wheelassist-20260102-000000-000001.blf"
     _write(d / later, faults)
     res = replay(d, cfg)
-    assert res.failures() == [] and res.time_back_count == 0
+    assert res.failures() == [] and res.time_back_count == 0 and res.missing_files == []
     assert res.ticks == res.ticks_compared == 2400 and res.daemon_starts == 2
-    # The same session without its start is a file from some other recording.
-    _write(d / later, [m for m in faults if m.timestamp >= 2.0])
+    # The same session without its start: its first files were deleted to make room (the
+    # black box keeps the newest, and an older file holding a stop longer). A gap, not a
+    # foreign file: the state is re-established in it, and its time may be lower.
+    # (middrive-stops.blf: a drive recorded from its middle, the daemon's start not in it.)
+    shutil.copy(DATA / "middrive-stops.blf", d / later)
     res = replay(d, cfg)
-    assert [f.split(":")[0] for f in res.foreign_files] == [later]
-    assert res.ticks == 1200
+    assert res.foreign_files == [] and res.time_back_count == 0
+    assert [f.split(":")[0] for f in res.missing_files] == [f"before {later}"]
+    assert res.daemon_starts == 1 and res.identical and res.ticks_compared > 1200
     rc, out = _compare(d, capsys)
-    assert rc == 1 and "a new session without the daemon's start" in out
+    assert rc == 0 and "missing files" in out and "partial" in out, out
+    # A file missing within a session (sequence 1, then 3) is a gap too, not time going back.
+    d2 = tmp_path / "hole"
+    d2.mkdir()
+    route = _frames(ROUTE)
+    _write(d2 / BB.format(0), [m for m in route if m.timestamp < 4.0])
+    _write(d2 / BB.format(2), [m for m in route if m.timestamp >= 6.0])
+    res = replay(d2, cfg)
+    assert res.failures() == [] and len(res.missing_files) == 1, res.failures()
 
 
 # --------------------------------------------------------------------------- play
