@@ -107,7 +107,7 @@ monitor:
 
 recording:
   enabled: true  # record every received and sent frame
-  directory: "/var/log/wheelassist"  # where the rotating logs go
+  directory: "/var/log/wheelassist"  # where the rotating logs go: an absolute path, not / nor in a system directory
   format: "blf"  # log file format; blf | asc | log | csv
   max_file_mb: 16.0  # rotate at this size; [0.1, 4096] MiB
   max_total_mb: 256.0  # delete the oldest files past this total; [1, 65536] MiB

@@ -11,6 +11,9 @@ from dataclasses import dataclass, field
 
 from daemon.params import param
 
+PATH_MAX_CHARS = 4095
+"""Linux's PATH_MAX (4096 bytes) less its terminating NUL."""
+
 
 @dataclass(frozen=True, slots=True)
 class Timing:
@@ -203,7 +206,11 @@ class Recording:
     """The black-box recorder (python-can log formats, rotated and bounded)."""
 
     enabled: bool = param(True, doc="record every received and sent frame")
-    directory: str = param("/var/log/wheelassist", doc="where the rotating logs go")
+    directory: str = param(
+        "/var/log/wheelassist",
+        max_len=PATH_MAX_CHARS,
+        doc="where the rotating logs go: an absolute path, not / nor in a system directory",
+    )
     format: str = param("blf", choices=("blf", "asc", "log", "csv"), doc="log file format")
     max_file_mb: float = param(16.0, unit="MiB", lo=0.1, hi=4096.0, doc="rotate at this size")
     max_total_mb: float = param(

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import typing
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -86,6 +87,9 @@ _PLAIN_SECTIONS: dict[str, type[Any]] = {
     "bus": BusConfig,
 }
 SECTIONS = ("vehicle", "controller", *[k for k in _PLAIN_SECTIONS if k != "vehicle"])
+
+# Trees the black box may not write into (resolved, so /usr/../etc is /etc), and "/" itself.
+_SYSTEM_TREES = ("bin", "boot", "dev", "etc", "proc", "sbin", "sys", "usr")
 
 
 def _fields(cls: type[Any]) -> dict[str, dataclasses.Field[Any]]:
@@ -188,7 +192,26 @@ def _cross_checks(cfg: Config) -> list[str]:
         problems.append(
             f"timing.status_hz ({tm.status_hz:g}) must not exceed timing.tick_hz ({tm.tick_hz:g})"
         )
+    problems.extend(_recording_directory_problems(cfg.recording.directory))
     return problems
+
+
+def _recording_directory_problems(directory: str) -> list[str]:
+    """The black box rotates and deletes its files there: never a relative path (the service's
+    working directory), ``/`` or a system directory, also when reached through ``..`` or a
+    symbolic link."""
+    key = "recording.directory"
+    if not os.path.isabs(directory):
+        return [f"{key}: {directory!r} is not an absolute path"]
+    for resolved in dict.fromkeys((os.path.normpath(directory), os.path.realpath(directory))):
+        top = resolved.lstrip("/").split("/", 1)[0]
+        if top == "" or top in _SYSTEM_TREES or top.startswith("lib"):
+            shown = "" if resolved == directory else f" (resolved: {resolved})"
+            return [
+                f"{key}: {directory!r}{shown} is / or a system directory; give the black box "
+                "a directory of its own, such as /var/log/wheelassist"
+            ]
+    return []
 
 
 def config_from_document(doc: Mapping[str, Any]) -> Config:
