@@ -33,18 +33,18 @@ controller:
   # spin_blend_start_rad: 1.309  # stick angle from which the blend fades to the user alone (spin on the spot); [0.5, 1.5] rad
 
 limits:
-  max_forward_mps: 1.6667  # forward speed limit (WHILL: 6 km/h); [0, 3.5] m/s
-  max_reverse_mps: 0.5556  # reverse speed limit, as a magnitude (2 km/h); [0, 2] m/s
-  max_yaw_rate_radps: 1.5  # yaw rate limit; [0, 6] rad/s
-  max_linear_accel_mps2: 0.8  # acceleration limit while speeding up (|v| grows); [0.05, 3] m/s^2
-  max_linear_decel_mps2: 1.5  # deceleration limit while slowing down (|v| falls); at least stop_decel_mps2; [0.1, 4] m/s^2
-  max_angular_accel_radps2: 3.0  # angular acceleration limit, both directions; [0.1, 12] rad/s^2
+  max_forward_mps: 1.6667  # forward speed limit (WHILL: 6 km/h); [0, 1.6667] m/s (simulation.lift_limits: up to 3.5)
+  max_reverse_mps: 0.5556  # reverse speed limit, as a magnitude (2 km/h); [0, 0.5556] m/s (simulation.lift_limits: up to 2)
+  max_yaw_rate_radps: 1.5  # yaw rate limit; [0, 3.8888] rad/s (simulation.lift_limits: up to 6)
+  max_linear_accel_mps2: 0.8  # acceleration limit while speeding up (|v| grows); [0.05, 2] m/s^2 (simulation.lift_limits: up to 3)
+  max_linear_decel_mps2: 1.5  # deceleration limit while slowing down (|v| falls); at least stop_decel_mps2; [0.1, 2] m/s^2 (simulation.lift_limits: up to 4)
+  max_angular_accel_radps2: 3.0  # angular acceleration limit, both directions; [0.1, 8] rad/s^2 (simulation.lift_limits: up to 12)
   max_linear_jerk_mps3: 5.0  # limit on the rate of change of acceleration; [0.1, 50] m/s^3
   max_angular_jerk_radps3: 20.0  # limit on the rate of change of yaw accel.; [0.5, 200] rad/s^3
   max_lateral_accel_mps2: 1.0  # bound on |v omega| (centripetal) against tipping; [0, 4] m/s^2
-  max_wheel_rim_mps: 1.6667  # each wheel's rim speed |v -/+ omega l/2|; at least the forward and reverse limits; [0, 3.5] m/s
+  max_wheel_rim_mps: 1.6667  # each wheel's rim speed |v -/+ omega l/2|; at least the forward and reverse limits; [0, 1.6667] m/s (simulation.lift_limits: up to 3.5)
   max_spin_rim_mps: 0.9722  # rotational part of the rim speed, |omega| l/2 (a turn on the spot; WHILL 3.5 km/h); [0, 0.9722] m/s
-  stop_decel_mps2: 1.0  # deceleration of every controlled stop (choice 5); [0.1, 4] m/s^2
+  stop_decel_mps2: 1.0  # deceleration of every controlled stop (choice 5); [0.1, 2] m/s^2 (simulation.lift_limits: up to 4)
   max_step_s: 0.1  # longer gaps between ticks count as this long (at least the slowest tick period); [0.05, 1] s
 
 estimator:
@@ -124,3 +124,8 @@ bus:
   error_backoff_s: 0.1  # pause after a receive error before trying again; [0.001, 10] s
   stall_timeout_s: 0.5  # a bus.recv() call overdue by this much is reported as a stalled reader; [0.01, 10] s
   kernel_filters: true  # install receive filters for the identifiers the receiver accepts
+
+# Only the offline tools (sim, evaluate, replay; check-config --simulation) accept
+# this section; run and check-config refuse it:
+# simulation:
+#   lift_limits: false  # the envelope's limits may go past the chair's maxima up to their simulation ceilings (daemon.safety.Limits sim_hi: 3.5 m/s forward and at the rim), as the evaluation does to drive the paper's v_m

@@ -40,8 +40,11 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
 def _cmd_check_config(args: argparse.Namespace) -> int:
     from daemon.settings import load_config
 
-    cfg = load_config(args.file, args.overrides)
-    print(f"{args.file}: ok (preset {cfg.controller.preset}, n = {cfg.controller.params.n:g})")
+    cfg = load_config(args.file, args.overrides, simulation=args.simulation)
+    mode = ", for the offline tools" if args.simulation else ""
+    print(
+        f"{args.file}: ok (preset {cfg.controller.preset}, n = {cfg.controller.params.n:g}{mode})"
+    )
     return EXIT_OK
 
 
@@ -102,6 +105,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check-config", help="validate a config file and exit")
     p.add_argument("file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument(
+        "--simulation",
+        action="store_true",
+        help="validate as sim, evaluate and replay do (a simulation section accepted)",
+    )
     p.set_defaults(handler=_cmd_check_config)
 
     p = sub.add_parser("responder", help="run the simulated WHILL on a real bus (vcan0, can0)")

@@ -13,8 +13,9 @@ no duplicate keys, and no aliases. Aliases are refused rather than counted: a co
 of a few dozen keys has no use for them, and without them the document is a tree no larger
 than the file, so every later step (override, copy, validation, messages) is linear in it;
 a billion-laughs file or a self-referencing anchor is refused at its first alias. These rules
-live in this module's composer (``_compose``), which reads the parser's events, so they hold
-alike on libyaml's parser (used when present: about ten times faster) and on PyYAML's own.
+live in this module's composer (``_Composer``), which reads the parser's events, so they hold
+alike on libyaml's parser (used when present: about 50 times faster on a 4 MiB file) and on
+PyYAML's own.
 Plain scalars resolve as YAML 1.1 does, plus floats with an exponent and no dot (``1e308``,
 ``1e-3``, ``-2E+5``), which YAML 1.1 would read as strings.
 """
@@ -266,7 +267,7 @@ def _deep_copy(value: Any) -> Any:
 # ------------------------------------------------------------------------ bounded reading
 
 MAX_FILE_BYTES = 4 * 1024 * 1024
-"""Largest configuration file read (the shipped one is about 10 kB)."""
+"""Largest configuration file read (the shipped one is about 12 kB)."""
 
 _READ_CHUNK_BYTES = 64 * 1024
 
@@ -293,7 +294,7 @@ _Resolver.add_implicit_resolver("tag:yaml.org,2002:float", _EXPONENT_FLOAT, list
 class _PyLoader(
     yaml.reader.Reader, yaml.scanner.Scanner, yaml.parser.Parser, SafeConstructor, _Resolver
 ):
-    """PyYAML's own parser; nodes are composed by ``_compose``, never by PyYAML's composer."""
+    """PyYAML's own parser; nodes are composed by ``_Composer``, never by PyYAML's composer."""
 
     def __init__(self, stream: str) -> None:
         yaml.reader.Reader.__init__(self, stream)

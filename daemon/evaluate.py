@@ -13,12 +13,15 @@ user-only mapping). ``daemon.metrics`` scores each drive; the results go to ``DI
 - PNG plots (unless ``--no-plots``): trajectories over the route, velocities and stick
   inputs against time, and effort / smoothness / path error against v_m.
 
-A WHILL is limited to 6 km/h (1.67 m/s), and the daemon's shipped envelope with it. The paper
-drove v_m up to 3.5 m/s, so for each v_m the evaluation lifts, *for the experiment only*
-and through ordinary config overrides (validated against their declared ranges): the
+A WHILL is limited to 6 km/h (1.67 m/s), and the daemon's shipped envelope with it: the
+limits' declared maxima are the chair's, and ``run`` never goes past them. The paper drove v_m
+up to 3.5 m/s, so for each v_m the evaluation lifts, *for the experiment only* and through
+config overrides validated against their declared ranges: ``simulation.lift_limits`` (the
+offline tools' setting, which lets the envelope's limits up to their simulation ceilings,
+``daemon.safety.Limits``; every config here is loaded with ``simulation=True``), the
 controller's ``v_m`` and its user-only ``v_max_mps`` (full stick = v_m, as the paper's
 "vehicle maximum velocity"), the envelope's ``limits.max_forward_mps`` (= v_m) and
-``limits.max_wheel_rim_mps`` (= max(v_m, shipped), within its range), the estimator's
+``limits.max_wheel_rim_mps`` (= max(v_m, shipped), within its ceiling), the estimator's
 encoder plausibility bound ``estimator.max_wheel_speed_radps`` (twice the top wheel speed, as
 shipped, or an honest 3.5 m/s would read as an encoder jump), and the simulated chair's own
 ``WhillParams.max_wheel_speed_radps``. Everything else (accelerations, jerk, the 1 m/s^2
@@ -90,19 +93,23 @@ _NEUTRAL_STOP_CAUSE = "stick-neutral-or-shutdown"  # daemon.simulation's label
 # ------------------------------------------------------------------ the experiment's lift
 
 
-def _declared_hi(cls: type[Any], name: str) -> float:
+def _declared_hi(cls: type[Any], name: str, *, lifted: bool = False) -> float:
+    """A field's declared maximum; ``lifted``: its simulation ceiling where it has one."""
     for f in dataclasses.fields(cls):
         if f.name == name:
             spec = spec_of(f)
-            if spec is not None and spec.hi is not None:
-                return spec.hi
+            hi = None if spec is None else spec.hi
+            if lifted and spec is not None and spec.sim_hi is not None:
+                hi = spec.sim_hi
+            if hi is not None:
+                return hi
     return math.inf
 
 
 def lifted_overrides(v_m_mps: float, base: Config) -> list[str]:
     """The ``--set`` overrides that let the daemon drive at v_m (module docstring)."""
     rim_mps = max(v_m_mps, base.limits.max_wheel_rim_mps)
-    rim_mps = min(rim_mps, _declared_hi(Limits, "max_wheel_rim_mps"))
+    rim_mps = min(rim_mps, _declared_hi(Limits, "max_wheel_rim_mps", lifted=True))
     veh = base.vehicle
     smallest_radius_m = veh.wheel_radius_m * min(
         veh.left_radius_multiplier, veh.right_radius_multiplier
@@ -110,6 +117,7 @@ def lifted_overrides(v_m_mps: float, base: Config) -> list[str]:
     plausible_radps = max(base.estimator.max_wheel_speed_radps, 2.0 * rim_mps / smallest_radius_m)
     plausible_radps = min(plausible_radps, 100.0)
     return [
+        "simulation.lift_limits=true",
         f"controller.v_m={v_m_mps:g}",
         f"controller.v_max_mps={v_m_mps:g}",
         f"limits.max_forward_mps={v_m_mps:g}",
@@ -214,7 +222,7 @@ def stop_accounting(
 def run_drive(job: DriveJob) -> DriveOutcome:
     """One drive of the experiment: simulate, score, and (optionally) keep the trace."""
     start = time.monotonic()
-    cfg = load_config(job.config_path, job.overrides)
+    cfg = load_config(job.config_path, job.overrides, simulation=True)
     driver = HumanDriver(job.route_points, job.driver, driver_rng(job.seed))
     sim = Simulation(
         cfg, driver, whill=job.whill, seed=job.seed, duration_s=job.duration_s, keep_trace=True
@@ -287,7 +295,7 @@ class Experiment:
             for v_m in self.v_m:
                 for assist in (False, True):
                     overrides = tuple(run_overrides(v_m, base, self.user_overrides, assist))
-                    cfg = load_config(self.config_path, overrides)
+                    cfg = load_config(self.config_path, overrides, simulation=True)
                     for seed in self.seeds:
                         out.append(
                             DriveJob(
@@ -647,7 +655,9 @@ def _routes(args: argparse.Namespace) -> list[tuple[str, NDArray[np.float64]]]:
 
 def lift_note(v_ms: Sequence[float], base: Config) -> str:
     high = max(v_ms)
-    keys = ", ".join(o.split("=")[0] for o in lifted_overrides(high, base))
+    keys = ", ".join(
+        o.split("=")[0] for o in lifted_overrides(high, base) if not o.startswith("simulation.")
+    )
     return (
         "Note: a WHILL is limited to 6 km/h (1.67 m/s). For this experiment only, the "
         f"simulated chair's wheel-speed ceiling and the daemon's speed limits ({keys}) are "
@@ -669,13 +679,13 @@ def main(args: argparse.Namespace) -> int:
     routes = _routes(args)
     config_path = args.config
     user = tuple(args.overrides)
-    base = load_config(config_path, user)
+    base = load_config(config_path, user, simulation=True)
     seeds = tuple(range(args.seed_offset, args.seed_offset + args.seeds))
     experiment = Experiment(tuple(routes), v_ms, seeds, config_path, user)
     try:
         jobs = experiment.jobs(base, None if args.no_plots else seeds[0])
     except ConfigError as err:
-        # A v_m the declared ranges forbid (e.g. limits.max_forward_mps <= 3.5 m/s).
+        # A v_m the simulation ceilings forbid (e.g. limits.max_forward_mps <= 3.5 m/s).
         raise ConfigError([f"evaluate: {p}" for p in err.problems]) from None
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1280,7 +1280,7 @@ def main(args: argparse.Namespace) -> int:
     """``wheelassist replay LOG [--config F] [--set K=V] [--compare] [--out DIR] [--play]``."""
     from daemon.settings import load_config
 
-    cfg = load_config(args.config, args.overrides)
+    cfg = load_config(args.config, args.overrides, simulation=True)
     path = Path(args.log)
     if not path.exists():
         print(f"wheelassist replay: {path}: no such file or directory", file=sys.stderr)

@@ -66,7 +66,7 @@ import math
 from dataclasses import dataclass
 
 from daemon.command import STOP, Command
-from daemon.params import param, spec_of
+from daemon.params import param, spec_of, widest_hi
 from daemon.vehicle import Vehicle, wheel_speeds_radps
 
 MIN_STEP_S = 1e-6
@@ -88,27 +88,60 @@ ulp(x) / dt, so a' carries EPS + EPS_REL (|x| + |x'|) / dt of slack."""
 
 @dataclass(frozen=True, slots=True)
 class Limits:
-    """The hard envelope (choice 3). Defaults are WHILL Model C figures where WHILL gives one."""
+    """The hard envelope (choice 3). Defaults are WHILL Model C figures where WHILL gives one.
+
+    The declared maxima (``hi``) are the chair's own: 6 km/h forward and at each rim, 2 km/h
+    in reverse, 3.5 km/h at the rim on the spot, hence 2 x 0.9722 / 0.5 m = 3.89 rad/s of yaw on
+    its 0.5 m track, and the motors' torque limit (15 rad/s^2 on the 0.133 m wheel, 2.0 m/s^2
+    at the rim; twice that over the track for the yaw axis). No service configuration goes
+    beyond them. ``sim_hi`` is how far the offline tools may lift a maximum with
+    ``simulation.lift_limits`` (the evaluation's v_m up to 3.5 m/s); the gate's own sanity
+    check of the limits it is handed uses these widest ranges (``_LIMIT_RANGES``). The jerk
+    and lateral bounds have no WHILL figure: their ranges only keep a value sane.
+    """
 
     max_forward_mps: float = param(
-        1.6667, unit="m/s", lo=0.0, hi=3.5, doc="forward speed limit (WHILL: 6 km/h)"
+        1.6667,
+        unit="m/s",
+        lo=0.0,
+        hi=1.6667,
+        sim_hi=3.5,
+        doc="forward speed limit (WHILL: 6 km/h)",
     )
     max_reverse_mps: float = param(
-        0.5556, unit="m/s", lo=0.0, hi=2.0, doc="reverse speed limit, as a magnitude (2 km/h)"
+        0.5556,
+        unit="m/s",
+        lo=0.0,
+        hi=0.5556,
+        sim_hi=2.0,
+        doc="reverse speed limit, as a magnitude (2 km/h)",
     )
-    max_yaw_rate_radps: float = param(1.5, unit="rad/s", lo=0.0, hi=6.0, doc="yaw rate limit")
+    max_yaw_rate_radps: float = param(
+        1.5, unit="rad/s", lo=0.0, hi=3.8888, sim_hi=6.0, doc="yaw rate limit"
+    )
     max_linear_accel_mps2: float = param(
-        0.8, unit="m/s^2", lo=0.05, hi=3.0, doc="acceleration limit while speeding up (|v| grows)"
+        0.8,
+        unit="m/s^2",
+        lo=0.05,
+        hi=2.0,
+        sim_hi=3.0,
+        doc="acceleration limit while speeding up (|v| grows)",
     )
     max_linear_decel_mps2: float = param(
         1.5,
         unit="m/s^2",
         lo=0.1,
-        hi=4.0,
+        hi=2.0,
+        sim_hi=4.0,
         doc="deceleration limit while slowing down (|v| falls); at least stop_decel_mps2",
     )
     max_angular_accel_radps2: float = param(
-        3.0, unit="rad/s^2", lo=0.1, hi=12.0, doc="angular acceleration limit, both directions"
+        3.0,
+        unit="rad/s^2",
+        lo=0.1,
+        hi=8.0,
+        sim_hi=12.0,
+        doc="angular acceleration limit, both directions",
     )
     max_linear_jerk_mps3: float = param(
         5.0, unit="m/s^3", lo=0.1, hi=50.0, doc="limit on the rate of change of acceleration"
@@ -123,7 +156,8 @@ class Limits:
         1.6667,
         unit="m/s",
         lo=0.0,
-        hi=3.5,
+        hi=1.6667,
+        sim_hi=3.5,
         doc="each wheel's rim speed |v -/+ omega l/2|; at least the forward and reverse limits",
     )
     max_spin_rim_mps: float = param(
@@ -134,7 +168,12 @@ class Limits:
         doc="rotational part of the rim speed, |omega| l/2 (a turn on the spot; WHILL 3.5 km/h)",
     )
     stop_decel_mps2: float = param(
-        1.0, unit="m/s^2", lo=0.1, hi=4.0, doc="deceleration of every controlled stop (choice 5)"
+        1.0,
+        unit="m/s^2",
+        lo=0.1,
+        hi=2.0,
+        sim_hi=4.0,
+        doc="deceleration of every controlled stop (choice 5)",
     )
     max_step_s: float = param(
         0.1,
@@ -199,8 +238,10 @@ def scale_limits(limits: Limits, *, speed: float, yaw: float, accel: float) -> L
     )
 
 
+# The widest ranges any configuration can reach (simulation.lift_limits included): the gate
+# cannot know whether it drives a chair; the chair's maxima are enforced at load.
 _LIMIT_RANGES = tuple(
-    (f.name, spec.lo, spec.hi)
+    (f.name, spec.lo, widest_hi(spec))
     for f in dataclasses.fields(Limits)
     if (spec := spec_of(f)) is not None
 )

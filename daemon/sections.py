@@ -1,4 +1,5 @@
-"""Parameters of the service itself: timing, fault monitor thresholds, speed profiles, recording.
+"""Parameters of the service itself: timing, fault monitor thresholds, speed profiles, recording,
+and the one section only the offline tools accept (``simulation``).
 
 The controller's, the envelope's, the estimator's and the bus's parameters are declared in their
 own modules; these are the ones that belong to no pure layer. Each is declared once with
@@ -221,4 +222,20 @@ class Recording:
     )
     queue_frames: int = param(
         20000, lo=100, hi=10_000_000, doc="frames buffered before drops are counted"
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Simulation:
+    """Settings of the offline tools only (``sim``, ``evaluate``, ``replay``): ``run`` and
+    ``check-config`` refuse the whole section (``check-config --simulation`` accepts it), so
+    nothing here can reach a chair."""
+
+    lift_limits: bool = param(
+        False,
+        doc=(
+            "the envelope's limits may go past the chair's maxima up to their simulation "
+            "ceilings (daemon.safety.Limits sim_hi: 3.5 m/s forward and at the rim), as the "
+            "evaluation does to drive the paper's v_m"
+        ),
     )

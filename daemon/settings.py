@@ -11,6 +11,10 @@ validation alone):
 - ``estimator``  ``daemon.estimator.EstimatorParams``
 - ``profiles``, ``timing``, ``monitor``, ``recording``: ``daemon.sections``
 - ``bus``        ``drivers.bus.BusConfig``
+- ``simulation`` the offline tools' settings (``daemon.sections.Simulation``): only
+                 ``load_config(..., simulation=True)`` (sim, evaluate, replay, ``check-config
+                 --simulation``) accepts it; ``lift_limits`` lets the envelope's limits past the
+                 chair's maxima, up to their simulation ceilings. ``run`` refuses the section.
 
 A preset fixes the controller's parameters and layer switches; keys given beside it override
 single values. Everything is refused with exit status 2 and a message naming the key.
@@ -31,7 +35,7 @@ from daemon.config import ConfigError, apply_overrides, build, check_scalar, rea
 from daemon.controller import PRESETS, ControllerConfig, ControllerParams, preset
 from daemon.estimator import EstimatorParams
 from daemon.safety import Limits, check_consistency
-from daemon.sections import Monitor, Profiles, Recording, Timing
+from daemon.sections import Monitor, Profiles, Recording, Simulation, Timing
 from daemon.tick import Settings
 from daemon.vehicle import Vehicle
 from drivers.bus import BusConfig
@@ -61,6 +65,7 @@ class Config:
     monitor: Monitor = field(default_factory=Monitor)
     recording: Recording = field(default_factory=Recording)
     bus: BusConfig = field(default_factory=BusConfig)
+    simulation: Simulation = field(default_factory=Simulation)
 
     def tick_settings(self) -> Settings:
         return Settings(
@@ -87,6 +92,8 @@ _PLAIN_SECTIONS: dict[str, type[Any]] = {
     "bus": BusConfig,
 }
 SECTIONS = ("vehicle", "controller", *[k for k in _PLAIN_SECTIONS if k != "vehicle"])
+OFFLINE_SECTIONS = ("simulation",)
+"""Sections only ``load_config(..., simulation=True)`` accepts."""
 
 # Trees the black box may not write into (resolved, so /usr/../etc is /etc), and "/" itself.
 _SYSTEM_TREES = ("bin", "boot", "dev", "etc", "proc", "sbin", "sys", "usr")
@@ -214,16 +221,32 @@ def _recording_directory_problems(directory: str) -> list[str]:
     return []
 
 
-def config_from_document(doc: Mapping[str, Any]) -> Config:
-    """Validate a raw document (a parsed YAML mapping) into a Config, or raise ConfigError."""
+def config_from_document(doc: Mapping[str, Any], *, simulation: bool = False) -> Config:
+    """Validate a raw document (a parsed YAML mapping) into a Config, or raise ConfigError.
+
+    ``simulation``: the caller is an offline tool (sim, evaluate, replay), which alone may
+    carry a ``simulation`` section; without it the section is refused.
+    """
     problems: list[str] = []
+    allowed = (*SECTIONS, *OFFLINE_SECTIONS) if simulation else SECTIONS
     for key in doc:
-        if key not in SECTIONS:
-            problems.append(f"{key}: unknown section (allowed: {', '.join(SECTIONS)})")
+        if key in OFFLINE_SECTIONS and not simulation:
+            problems.append(
+                f"{key}: only the offline tools (sim, evaluate, replay; check-config "
+                "--simulation) accept this section; a chair is driven by its own limits"
+            )
+        elif key not in allowed:
+            problems.append(f"{key}: unknown section (allowed: {', '.join(allowed)})")
     kwargs: dict[str, Any] = {}
+    sim = Simulation()
+    if simulation and "simulation" in doc:
+        built = build(Simulation, doc["simulation"], "simulation", problems)
+        kwargs["simulation"] = built
+        sim = built or sim
     for name, cls in _PLAIN_SECTIONS.items():
         if name in doc:
-            kwargs[name] = build(cls, doc[name], name, problems)
+            lifted = name == "limits" and sim.lift_limits
+            kwargs[name] = build(cls, doc[name], name, problems, lifted=lifted)
     if "controller" in doc:
         kwargs["controller"] = _build_controller(doc["controller"], problems)
     if problems:
@@ -235,13 +258,28 @@ def config_from_document(doc: Mapping[str, Any]) -> Config:
     return cfg
 
 
-def load_config(path: str | Path | None = None, overrides: Iterable[str] = ()) -> Config:
-    """Read, override (``--set dotted.key=value``) and validate a config file."""
+def load_config(
+    path: str | Path | None = None, overrides: Iterable[str] = (), *, simulation: bool = False
+) -> Config:
+    """Read, override (``--set dotted.key=value``) and validate a config file.
+
+    Every refusal, of the file or of a value, is a ConfigError listing each problem (never any
+    other exception). ``simulation``: accept the offline tools' ``simulation`` section (only
+    sim, evaluate and replay pass it; the service never does).
+    """
     doc = read_yaml(Path(path)) if path is not None else read_yaml(DEFAULT_CONFIG_PATH)
-    return config_from_document(apply_overrides(doc, overrides))
+    return config_from_document(apply_overrides(doc, overrides), simulation=simulation)
 
 
-__all__ = ["Config", "ConfigError", "ControllerSection", "config_from_document", "load_config"]
+__all__ = [
+    "OFFLINE_SECTIONS",
+    "SECTIONS",
+    "Config",
+    "ConfigError",
+    "ControllerSection",
+    "config_from_document",
+    "load_config",
+]
 
 
 def _yaml_scalar(value: Any) -> str:
@@ -284,7 +322,8 @@ def _emit_dataclass(obj: Any, indent: str, lines: list[str]) -> None:
                     else ""
                 )
             unit = f" {spec.unit}" if spec.unit not in ("", "1") else ""
-            comment = f"  # {spec.doc}" + (f"; {rng}{unit}" if rng else "")
+            lift = f" (simulation.lift_limits: up to {spec.sim_hi:g})" if spec.sim_hi else ""
+            comment = f"  # {spec.doc}" + (f"; {rng}{unit}{lift}" if rng else "")
         lines.append(f"{indent}{f.name}: {_yaml_scalar(value)}{comment}")
 
 
@@ -317,7 +356,21 @@ def default_yaml() -> str:
             lines.append(f"{name}:")
             _emit_dataclass(getattr(cfg, name), "  ", lines)
         lines.append("")
+    lines.extend(_simulation_comment(cfg))
     return "\n".join(lines)
+
+
+def _simulation_comment(cfg: Config) -> list[str]:
+    """The offline tools' section, commented out: a service's file must not carry it."""
+    sub: list[str] = []
+    _emit_dataclass(cfg.simulation, "  ", sub)
+    return [
+        "# Only the offline tools (sim, evaluate, replay; check-config --simulation) accept",
+        "# this section; run and check-config refuse it:",
+        "# simulation:",
+        *("# " + line for line in sub),
+        "",
+    ]
 
 
 if __name__ == "__main__":

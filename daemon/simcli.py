@@ -76,7 +76,7 @@ def main(args: argparse.Namespace) -> int:
     overrides = list(args.overrides)
     if args.no_assist:
         overrides.append("controller.n=1")
-    cfg = load_config(args.config, overrides)
+    cfg = load_config(args.config, overrides, simulation=True)
     try:
         sim = build_simulation(args, cfg)
     except (ValueError, OSError) as exc:

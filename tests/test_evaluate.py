@@ -99,7 +99,7 @@ def test_a_v_m_beyond_a_declared_range_is_a_config_error(
 
 def test_paper_top_speed_fits_the_declared_ranges() -> None:
     base = load_config(None)
-    cfg = load_config(None, lifted_overrides(3.5, base))
+    cfg = load_config(None, lifted_overrides(3.5, base), simulation=True)
     assert cfg.limits.max_forward_mps == 3.5
     assert cfg.controller.params.v_m == 3.5
     assert cfg.controller.config.v_max_mps == 3.5
@@ -114,7 +114,7 @@ def test_paper_top_speed_fits_the_declared_ranges() -> None:
 
 def test_low_v_m_keeps_the_shipped_rim_limit() -> None:
     base = load_config(None)
-    cfg = load_config(None, lifted_overrides(1.0, base))
+    cfg = load_config(None, lifted_overrides(1.0, base), simulation=True)
     assert cfg.limits.max_forward_mps == 1.0
     assert cfg.limits.max_wheel_rim_mps == base.limits.max_wheel_rim_mps
 

@@ -44,7 +44,7 @@ def tilt_drive(
     whill: WhillParams | None = None,
     duration_s: float = 14.0,
 ) -> TiltDrive:
-    cfg = load_config(None, list(overrides))
+    cfg = load_config(None, list(overrides), simulation=True)
     sim = Simulation(
         cfg, ScriptedJoystick(trace), whill=whill, keep_trace=True, duration_s=duration_s
     )
@@ -65,7 +65,7 @@ def _lifted(v_m_mps: float) -> tuple[list[str], WhillParams]:
     """The evaluation's lifted envelope (docs/evaluation.md), where the TILT false positives
     were seen: v_m up to 3.5 m/s, every acceleration limit as by default."""
     overrides = evaluate.lifted_overrides(v_m_mps, load_config())
-    return overrides, evaluate.lifted_whill(v_m_mps, load_config(None, overrides))
+    return overrides, evaluate.lifted_whill(v_m_mps, load_config(None, overrides, simulation=True))
 
 
 def test_hard_braking_in_a_bend_on_level_ground_is_not_a_tilt() -> None:

@@ -52,7 +52,7 @@ def test_override_on_top_of_preset() -> None:
         ("controller.preset=fast", "controller.preset", "not one of paper, default"),
         ("controller.lamda_t=2", "controller.lamda_t", "unknown key"),
         ("controller.heading_hold=1", "controller.heading_hold", "expected true or false"),
-        ("limits.max_forward_mps=9", "limits.max_forward_mps", "allowed [0, 3.5] m/s"),
+        ("limits.max_forward_mps=9", "limits.max_forward_mps", "allowed [0, 1.6667] m/s"),
         ("limits.max_yaw_rate_radps=.nan", "limits.max_yaw_rate_radps", "not a finite number"),
         ("timing.tick_hz=fast", "timing.tick_hz", "expected a number"),
         ("bus.bitrate=2000000", "bus.bitrate", "out of range"),
