@@ -490,6 +490,10 @@ def load_yaml_text(text: str, source: str) -> Any:
 
 
 def _load(text: str) -> Any:
+    stray_bom = text.find("\ufeff", 1)
+    if stray_bom > 0:  # libyaml skips it anywhere, PyYAML only at the start: refuse both
+        line = text.count("\n", 0, stray_bom) + 1
+        raise _RefusedError(line, "a byte-order mark (U+FEFF) after the start of the text")
     loader = _Loader(text)
     try:
         node = _Composer(loader).document()

@@ -104,21 +104,15 @@ def _cli(*argv: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess[st
 
 
 def test_run_refuses_the_wheelchair_at_twice_its_top_speed() -> None:
-    # The bus is virtual and nothing is recorded: a service that accepted the limit would
-    # run until the timeout, which then fails the test.
-    res = _cli(
-        "run",
-        "--set",
-        "bus.interface=virtual",
-        "--set",
-        "recording.enabled=false",
-        "--set",
-        "limits.max_forward_mps=3.5",
-        timeout_s=60.0,
-    )
+    # The bus is virtual and nothing is recorded: a service that accepted the limits would
+    # run until the timeout, which then fails the test (as it did before the chair's maxima).
+    sets = ["bus.interface=virtual", "recording.enabled=false"]
+    sets += ["limits.max_forward_mps=3.5", "limits.max_wheel_rim_mps=3.5"]
+    res = _cli("run", *[arg for s in sets for arg in ("--set", s)], timeout_s=60.0)
     assert res.returncode == 2, res.stderr[-2000:]
     assert "Traceback" not in res.stderr
-    assert "limits.max_forward_mps: 3.5 is out of range, allowed [0, 1.6667] m/s" in res.stderr
+    for key in ("max_forward_mps", "max_wheel_rim_mps"):
+        assert f"limits.{key}: 3.5 is out of range, allowed [0, 1.6667] m/s" in res.stderr
 
 
 def test_run_refuses_the_simulation_section() -> None:

@@ -20,6 +20,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import daemon.config as config
 from daemon.config import ConfigError, read_yaml
@@ -217,6 +219,13 @@ def test_cli_refuses_a_fifo_and_dev_zero_in_bounded_time_and_memory(tmp_path: Pa
         assert cpu_s < 20.0
 
 
+def test_a_byte_order_mark_is_accepted_at_the_start_only(tmp_path: Path, parser: str) -> None:
+    bom = "\ufeff".encode()
+    assert load_config(_write(tmp_path, bom + b"timing:\n  tick_hz: 50\n")).timing.tick_hz == 50
+    message = _refusal(_write(tmp_path, b"timing:\n" + bom + b"  tick_hz: 50\n", "bom.yaml"))
+    assert "line 2: a byte-order mark (U+FEFF) after the start" in message
+
+
 def test_a_directory_is_refused(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="not a regular file \\(a directory\\)"):
         read_yaml(tmp_path)
@@ -330,3 +339,34 @@ def test_override_values_pass_the_same_bounded_loader() -> None:
     assert "--set bus.channel: value: line 1: alias" in _refusal(
         DEFAULT_CONFIG_PATH, "bus.channel=[&a x, *a]"
     )
+
+
+# ---------------------------------------------------------------------- arbitrary bytes
+
+_YAML_PIECES = st.sampled_from(
+    [b"&a ", b"*a", b"[", b"]", b"{", b"}", b": ", b"\n", b"- ", b"---\n", b"1e3", b"\xff",
+     b"limits:\n  ", b"max_forward_mps", b"!!binary ", b"!!python/object ", b"<<: ", b"\t",
+     b"2001-13-14", b"? ", b'"', b"'", b"#", b"%YAML 1.1\n", b"\x00", b"\xef\xbb\xbf"]
+)  # fmt: skip
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(pieces=st.lists(st.one_of(_YAML_PIECES, st.binary(max_size=8)), max_size=30))
+def test_arbitrary_bytes_give_a_config_or_a_config_error(
+    pieces: list[bytes], tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """What the SIGHUP reload relies on: whatever the file holds, ConfigError or a Config."""
+    path = tmp_path_factory.mktemp("bytes") / "c.yaml"
+    path.write_bytes(b"".join(pieces))
+    shipped = config._Loader
+    try:
+        for loader in (config._c_loader(), config._PyLoader):
+            if loader is None:
+                continue
+            config._Loader = loader
+            try:
+                load_config(path)
+            except ConfigError as exc:
+                assert exc.problems and all(isinstance(p, str) and p for p in exc.problems)
+    finally:
+        config._Loader = shipped
