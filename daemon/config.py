@@ -53,11 +53,19 @@ from daemon.params import ParamSpec, spec_of
 T = TypeVar("T")
 
 
+MAX_PROBLEMS = 50
+"""Most problems a ConfigError lists (a file of 20000 unknown keys would print them all)."""
+
+
 class ConfigError(Exception):
-    """Configuration refused; ``problems`` lists every reason, each naming its key."""
+    """Configuration refused; ``problems`` lists every reason, each naming its key (the first
+    ``MAX_PROBLEMS``, then how many more)."""
 
     def __init__(self, problems: Iterable[str]) -> None:
-        self.problems = list(problems)
+        found = list(problems)
+        self.problems = found[:MAX_PROBLEMS]
+        if len(found) > MAX_PROBLEMS:
+            self.problems.append(f"... and {len(found) - MAX_PROBLEMS} more problems")
         super().__init__("; ".join(self.problems))
 
 
@@ -355,7 +363,7 @@ class _Composer:
         self.loader = loader
         self.stack: list[CollectionNode] = []
         self.pending_key: list[Node | None] = []
-        self.anchors: dict[str, tuple[int, CollectionNode | None]] = {}
+        self.anchors: dict[str, tuple[int, Node]] = {}  # the latest node of each name
         self.nodes = 0
 
     def document(self) -> Node | None:
@@ -399,8 +407,7 @@ class _Composer:
             self.pending_key.append(None)
         anchor = getattr(event, "anchor", None)
         if anchor is not None:
-            open_node = node if isinstance(node, CollectionNode) else None
-            self.anchors[str(anchor)] = (_line(event), open_node)
+            self.anchors[str(anchor)] = (_line(event), node)
         return node
 
     def _make(self, event: Event) -> Node:
@@ -436,9 +443,6 @@ class _Composer:
         node = self.stack.pop()
         self.pending_key.pop()
         node.end_mark = event.end_mark
-        for name, (line, open_node) in list(self.anchors.items()):
-            if open_node is node:
-                self.anchors[name] = (line, None)
         if isinstance(node, MappingNode):
             self._refuse_duplicate_keys(node)
         return node
@@ -447,8 +451,8 @@ class _Composer:
         found = self.anchors.get(anchor)
         if found is None:
             return f"alias *{_show_key(anchor)} has no anchor"
-        line, open_node = found
-        if open_node is not None:
+        line, anchored = found
+        if any(anchored is open_node for open_node in self.stack):  # at most MAX_DEPTH
             return (
                 f"alias *{_show_key(anchor)} refers to the node that contains it "
                 f"(anchored at line {line}): a recursive structure"
@@ -616,6 +620,7 @@ __all__ = [
     "MAX_DEPTH",
     "MAX_FILE_BYTES",
     "MAX_NODES",
+    "MAX_PROBLEMS",
     "MAX_STRING_CHARS",
     "ConfigError",
     "apply_overrides",

@@ -174,6 +174,20 @@ def test_many_nodes_deep_nesting_and_two_documents_are_refused(tmp_path: Path, p
     assert "a second YAML document" in _refusal(_write(tmp_path, b"a: 1\n---\nb: 2\n", "2.yaml"))
 
 
+def test_many_anchors_cost_linear_time_and_many_problems_are_cut_short(
+    tmp_path: Path, parser: str
+) -> None:
+    anchors = ", ".join(f"&a{i} {{}}" for i in range(19_000))
+    path = _write(tmp_path, f"timing: [{anchors}]\n".encode())
+    start_s = time.process_time()
+    assert "timing: expected a mapping" in _refusal(path)
+    assert time.process_time() - start_s < 8.0  # measured 0.3 s (libyaml), 1.5 s; quadratic: ~30 s
+    unknown = "".join(f"  k{i}: 1\n" for i in range(5000))
+    with pytest.raises(ConfigError) as err:
+        load_config(_write(tmp_path, f"timing:\n{unknown}".encode(), "unknown.yaml"))
+    assert len(err.value.problems) == 51 and err.value.problems[-1] == "... and 4950 more problems"
+
+
 def test_duplicate_keys_are_refused_naming_the_key_and_both_lines(
     tmp_path: Path, parser: str
 ) -> None:
