@@ -82,7 +82,10 @@ _SHOWN_CHARS = 60
 
 def _show(value: Any) -> str:
     """``repr`` of a value for a message, cut short: a refused value may be megabytes long."""
-    text = repr(value)
+    try:
+        text = repr(value)
+    except ValueError:  # an integer beyond Python's 4300-digit conversion limit
+        return f"an integer of {int(value.bit_length() * math.log10(2)) + 1} digits or so"
     return text if len(text) <= _SHOWN_CHARS else text[: _SHOWN_CHARS - 3] + "..."
 
 
@@ -114,7 +117,7 @@ def _range_problem(value: float, spec: ParamSpec, key: str, lifted: bool) -> str
     lo = spec.lo
     if not ((lo is not None and value < lo) or (hi is not None and value > hi)):
         return None
-    message = f"{key}: {value!r} is out of range, allowed {_describe_range(lo, hi, spec.unit)}"
+    message = f"{key}: {_show(value)} is out of range, allowed {_describe_range(lo, hi, spec.unit)}"
     if not lifted and spec.sim_hi is not None and hi is not None and hi < value <= spec.sim_hi:
         message += (
             f" (the chair's maximum; only a simulation goes up to {spec.sim_hi:g}, with"

@@ -289,8 +289,8 @@ class SafetyFault(enum.StrEnum):
     NON_FINITE = "non_finite"
     """A NaN or infinity in the target, in dt_s or in the carried state."""
     INVALID_LIMITS = "invalid_limits"
-    """Limits outside their declared ranges or inconsistent, or an unusable Vehicle: the stop
-    then runs on the built-in ``Limits()`` and ``Vehicle()``."""
+    """Limits outside their widest declared ranges (``_LIMIT_RANGES``) or inconsistent, or an
+    unusable Vehicle: the stop then runs on the built-in ``Limits()`` and ``Vehicle()``."""
 
 
 @dataclass(frozen=True, slots=True)

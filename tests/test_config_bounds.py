@@ -384,3 +384,14 @@ def test_arbitrary_bytes_give_a_config_or_a_config_error(
                 assert exc.problems and all(isinstance(p, str) and p for p in exc.problems)
     finally:
         config._Loader = shipped
+
+
+def test_an_integer_beyond_the_digit_limit_is_named_not_raised() -> None:
+    """Python refuses to print an int of more than 4300 digits: a refusal of such a value
+    from a document built in code must not raise ValueError while naming it."""
+    from daemon.settings import config_from_document
+
+    for section, key in (("limits", "max_forward_mps"), ("timing", "max_counter_gap")):
+        with pytest.raises(ConfigError) as err:
+            config_from_document({section: {key: 10**5000}})
+        assert err.value.problems[0].startswith(f"{section}.{key}: an integer of 5001 digits")
