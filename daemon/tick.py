@@ -217,6 +217,9 @@ class DaemonState:
     motion_speed_filtered_mps: float | None = None
     motion_lateral_filtered_mps2: float = 0.0
     motion_t_us: int | None = None
+    # False after a tick at which tilt could not be judged: the next judged tick restarts the
+    # motion filter in step with the accelerometer's (_restart_motion_filter).
+    motion_in_step: bool = False
     accel_compensated: tuple[float, float, float] | None = None
     gyro_last_xyz: tuple[float, float, float] | None = None
     gyro_same_since_us: int | None = None
@@ -345,10 +348,17 @@ def _ingest_accel(state: DaemonState, xyz: tuple[float, float, float], t_us: int
         state.accel_t_us = t_us
         return
     prev = state.accel_filtered
-    if prev is None or state.accel_t_us is None or t_us <= state.accel_t_us:
-        state.accel_filtered = xyz if prev is None else prev
+    gap_us = None if state.accel_t_us is None else t_us - state.accel_t_us
+    if prev is None or gap_us is None or _accel_gap_too_long(state, gap_us):
+        # The first reading, or the first after a silence past the IMU's timeout: the filter's
+        # memory is then a specific force from before the gap, no estimate of the present one
+        # (blended in, it would carry a braking or a bend the chair has long finished), so it
+        # starts again from this reading, as at power-up.
+        state.accel_filtered = xyz
+    elif gap_us <= 0:
+        state.accel_filtered = prev
     else:
-        dt_s = min((t_us - state.accel_t_us) / 1e6, 1.0)
+        dt_s = gap_us / 1e6
         k = dt_s / (TILT_FILTER_TAU_S + dt_s)
         state.accel_filtered = (
             prev[0] + k * (xyz[0] - prev[0]),
@@ -356,6 +366,11 @@ def _ingest_accel(state: DaemonState, xyz: tuple[float, float, float], t_us: int
             prev[2] + k * (xyz[2] - prev[2]),
         )
     state.accel_t_us = t_us
+
+
+def _accel_gap_too_long(state: DaemonState, gap_us: int) -> bool:
+    """A silence between two accelerometer frames after which the input was stale."""
+    return gap_us > state.settings.timing.imu_timeout_ms * 1e3
 
 
 def _imu_degraded(degraded: frozenset[Fault]) -> bool:
@@ -486,8 +501,11 @@ def _conditions(state: DaemonState, now_us: int, e: est.Estimate, bus_ok: bool) 
     )
     if accel_stuck:
         active.add(Fault.ACCEL_STUCK)
+    # Judged only with both halves of the compensation at hand: a fresh accelerometer and a
+    # measured speed (the encoders' first frame after a gap only re-references them).
+    usable = not (accel_stale or accel_stuck) and _speed_measured(state, e)
     tilt, implausible = _tilt_compensated_deg(
-        state, now_us, e, usable=not (accel_stale or accel_stuck), saturated=accel_saturated
+        state, now_us, e, usable=usable, saturated=accel_saturated
     )
     if implausible:
         active.add(Fault.ACCEL_IMPLAUSIBLE)
@@ -692,6 +710,8 @@ def _own_specific_force(state: DaemonState, now_us: int, e: est.Estimate) -> tup
     frame after an encoder re-reference read 1.86 m/s at 1.14, matrix ``encoder-jump``) is not
     taken for a 70 m/s^2 kick.
 
+    After a gap the filter is restarted rather than slewed (``_restart_motion_filter``).
+
     Each component is then clamped to what the envelope lets the chair do (the larger linear
     acceleration limit, the lateral-acceleration limit): an estimate gone wrong (a wheel
     spinning on ice) can hide at most that much of a real slope, never more.
@@ -717,12 +737,51 @@ def _own_specific_force(state: DaemonState, now_us: int, e: est.Estimate) -> tup
     state.motion_speed_mps = v_mps
     state.motion_speed_filtered_mps = vf
     state.motion_lateral_filtered_mps2 = lateral_f
-    forward_max = max(lim.max_linear_accel_mps2, lim.max_linear_decel_mps2)
-    lateral_max = lim.max_lateral_accel_mps2
+    forward_max, lateral_max = _own_force_bounds_mps2(lim)
     return (
         _clamp((v_mps - vf) / TILT_FILTER_TAU_S, -forward_max, forward_max),
         _clamp(lateral_f, -lateral_max, lateral_max),
     )
+
+
+def _own_force_bounds_mps2(lim: Limits) -> tuple[float, float]:
+    """The most of the chair's own specific force (forward, lateral) the envelope allows."""
+    return max(lim.max_linear_accel_mps2, lim.max_linear_decel_mps2), lim.max_lateral_accel_mps2
+
+
+def _restart_motion_filter(state: DaemonState, now_us: int, e: est.Estimate) -> None:
+    """Start the chair's own specific force afresh, in step with the filtered accelerometer,
+    at the first tick tilt can be judged after one at which it could not (a gap in either
+    input, a stuck accelerometer, power-up).
+
+    Across a gap neither filter saw what the chair did. Slewing the speed held over the gap
+    to the fresh one would invent an acceleration the accelerometer never felt (a chair that
+    stopped during a bus-off would read as braking hard, at rest), and starting with none
+    would take a brake still acting as the bus returns for a slope. So the restart assumes the
+    slope is the one last judged: the forward specific force the accelerometer's filter holds
+    beyond that slope's is taken for the chair's own (within what the envelope allows), the
+    lateral is v * omega, measured. A slope reached during the gap then shows as a step at the
+    restart through the same filter: a cross-slope at once, a change of pitch within the
+    filter's response, as one begun at the restart. With no tilt judged yet (power-up) the
+    chair is taken to have no acceleration of its own.
+    """
+    forward_max, _ = _own_force_bounds_mps2(state.settings.limits)
+    v_mps = e.speed_mps if math.isfinite(e.speed_mps) else 0.0
+    omega = e.yaw_rate_radps if math.isfinite(e.yaw_rate_radps) else 0.0
+    a, last = state.accel_filtered, state.accel_compensated
+    own_forward = 0.0 if a is None or last is None else a[0] - last[0]
+    own_forward = _clamp(own_forward, -forward_max, forward_max)
+    state.motion_t_us = now_us
+    state.motion_speed_mps = v_mps
+    # (v - LP(v)) / tau is the filtered dv/dt (_own_specific_force): this one at the start.
+    state.motion_speed_filtered_mps = v_mps - own_forward * TILT_FILTER_TAU_S
+    state.motion_lateral_filtered_mps2 = v_mps * omega
+
+
+def _speed_measured(state: DaemonState, e: est.Estimate) -> bool:
+    """The estimate's speed is from fresh encoders, not held over a gap."""
+    timeout_us = state.settings.timing.encoder_timeout_ms * 1e3
+    return e.encoder_age_us is not None and abs(e.encoder_age_us) <= timeout_us
 
 
 def _tilt_compensated_deg(
@@ -735,10 +794,11 @@ def _tilt_compensated_deg(
     in the raw specific force, beyond monitor.tilt_reduce_deg: judged uncompensated it halved the
     speed in hard driving on level ground (docs/evaluation.md). Gravity, which is what a slope
     changes, is left untouched. While the accelerometer is stale (ACCEL_STALE), stuck
-    (ACCEL_STUCK) or implausible the value of its last judged tick is judged: such a reading
-    says nothing new (and a stuck one, compensated by the chair's motion since, would drift into
-    a tilt that is not there), but a tilt it showed must not clear for want of data (a latched
-    TILT_SEVERE stays latched).
+    (ACCEL_STUCK) or implausible, or the speed is held over an encoder gap (the compensation
+    then unknown), the value of its last judged tick is judged: such a reading says nothing
+    new (and a stuck one, compensated by the chair's motion since, would drift into a tilt that
+    is not there), but a tilt it showed must not clear for want of data (a latched TILT_SEVERE
+    stays latched); the next judged tick restarts the compensation (``_restart_motion_filter``).
 
     Implausible: an axis at full scale (``saturated``, judged at ingest), or the compensated
     vector's magnitude off g by more than ``monitor.accel_magnitude_tolerance_mps2`` for
@@ -751,6 +811,9 @@ def _tilt_compensated_deg(
     not been gravity for the whole window, or a clipped one, goes unjudged.
     """
     mon = state.settings.monitor
+    if usable and not state.motion_in_step:
+        _restart_motion_filter(state, now_us, e)
+    state.motion_in_step = usable
     forward, lateral = _own_specific_force(state, now_us, e)
     a = state.accel_filtered
     off_g = False

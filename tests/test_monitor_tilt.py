@@ -14,13 +14,15 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import pytest
 from drives import BRAKING_BEND
 
 from daemon import evaluate
 from daemon.core import TickFrames
+from daemon.faultinject import hooks_from_specs, parse_spec
 from daemon.faults import Fault
 from daemon.settings import load_config
-from daemon.simulation import Simulation
+from daemon.simulation import Hook, Simulation
 from daemon.tick import tilt_deg
 from drivers.whill_sim import ScriptedJoystick
 from drivers.whill_sim.model import WhillParams
@@ -31,6 +33,8 @@ class TiltDrive:
     summary: dict[str, object]
     rows: list[tuple[float, float, int]]
     """(t_s, uncompensated tilt of the filtered accelerometer in degrees, FaultBits)."""
+    judged: list[tuple[float, float]]
+    """(t_s, the tilt judged at that tick: compensated, in degrees)."""
 
     def codes(self) -> list[str]:
         faults = self.summary["faults_detected"]
@@ -43,22 +47,32 @@ def tilt_drive(
     overrides: Sequence[str] = (),
     whill: WhillParams | None = None,
     duration_s: float = 14.0,
+    faults: Sequence[str] = (),
+    hooks: Sequence[tuple[int, Hook]] = (),
 ) -> TiltDrive:
     cfg = load_config(None, list(overrides))
+    fault_hooks, _ = hooks_from_specs(list(faults))
     sim = Simulation(
-        cfg, ScriptedJoystick(trace), whill=whill, keep_trace=True, duration_s=duration_s
+        cfg,
+        ScriptedJoystick(trace),
+        whill=whill,
+        keep_trace=True,
+        duration_s=duration_s,
+        hooks=[*fault_hooks, *hooks],
     )
     rows: list[tuple[float, float, int]] = []
+    judged: list[tuple[float, float]] = []
     run_tick = sim.core.run_tick
 
     def recording(t_us: int, **kwargs: bool) -> TickFrames:
         frames = run_tick(t_us, **kwargs)
-        raw = tilt_deg(sim.core.state.accel_filtered)
-        rows.append((t_us / 1e6, raw, frames.output.fault_bits))
+        state = sim.core.state
+        rows.append((t_us / 1e6, tilt_deg(state.accel_filtered), frames.output.fault_bits))
+        judged.append((t_us / 1e6, tilt_deg(state.accel_compensated)))
         return frames
 
     sim.core.run_tick = recording  # type: ignore[method-assign]
-    return TiltDrive(sim.run().summary(), rows)
+    return TiltDrive(sim.run().summary(), rows, judged)
 
 
 def _lifted(v_m_mps: float) -> tuple[list[str], WhillParams]:
@@ -98,3 +112,40 @@ def test_a_slope_is_a_tilt_at_standstill_and_on_the_move() -> None:
     steep = WhillParams(ground_slope_rad=math.radians(mon.tilt_stop_deg + 2.0))
     severe = tilt_drive(((0.0, 0.0, 0.0), (3.0, 0.0, 0.0)), whill=steep, duration_s=3.0)
     assert "TILT_SEVERE" in severe.codes(), severe.codes()
+
+
+@pytest.mark.parametrize("bus_off", ["bus-off@7:2", "bus-off@7:1"])
+def test_a_bus_coming_back_after_a_bend_is_not_a_tilt(bus_off: str) -> None:
+    # Bus-off at speed in the bend: the chair brakes on its own command timeout while the
+    # daemon hears nothing, and is at rest (2 s) or still braking (1 s) when the bus is back.
+    # Level ground throughout, so the judged tilt stays near 0; taking the jump from the held
+    # speed to the true one for the chair's own braking read 8.7 degrees (TILT) and 7.0.
+    t_back_s = parse_spec(bus_off).t_s + (parse_spec(bus_off).duration_s or 0.0)
+    d = tilt_drive(BRAKING_BEND, faults=[bus_off], duration_s=t_back_s + 2.5)
+    assert "BUS_LOSS" in d.codes(), d.codes()
+    after = [deg for t, deg in d.judged if t >= t_back_s]
+    assert max(after) < 2.0, max(after)
+    assert "TILT" not in d.codes(), d.summary["faults_detected"]
+
+
+@pytest.mark.parametrize(
+    ("roll_deg", "pitch_deg", "code", "within_s"),
+    [(10.0, 0.0, "TILT", 0.1), (0.0, 12.0, "TILT", 1.0), (0.0, 20.0, "TILT_SEVERE", 1.0)],
+)
+def test_a_slope_reached_during_a_bus_off_is_judged_once_the_bus_is_back(
+    roll_deg: float, pitch_deg: float, code: str, within_s: float
+) -> None:
+    # The chair comes to rest on a slope while the bus is off (2 s from 7 s, slope at 7.5 s).
+    # The restart of the compensation takes the last judged slope for the present one: a
+    # cross-slope shows at once, a change of pitch through the tilt filter, as a slope met
+    # while driving does (measured 0.03 s, 0.43 s, 0.30 s after the return).
+    def slope(sim: Simulation, t_us: int) -> None:
+        sim.model.set_tilt(math.radians(roll_deg), math.radians(pitch_deg), t_us)
+
+    d = tilt_drive(
+        BRAKING_BEND, faults=["bus-off@7:2"], hooks=[(7_500_000, slope)], duration_s=11.0
+    )
+    faults = d.summary["faults_detected"]
+    assert isinstance(faults, list)
+    at = [f["t_s"] for f in faults if f["code"] == code]
+    assert at and 9.0 <= at[0] <= 9.0 + within_s, faults
