@@ -49,6 +49,11 @@ INJECT_S = 10.0
 # The default route runs straight (|omega| < 0.03 rad/s) from about 20.5 s to 25 s: a fault that
 # slows both wheels alike shows there as a common-mode mismatch alone, with no yaw of its own.
 STRAIGHT_S = 22.0
+# A bus that comes back is judged at more than one point of the drive: a TILT raised 0.6 s
+# after the bus returned at 3, 5, 12 and 20 s (and after a 3 s bus-off at 5 s), never at 10 s,
+# the only time the matrix tried.
+BUS_LOSS_AT = ("bus-off@3", "bus-off@5", "bus-off@12", "bus-off@20", "bus-off@5:3",
+               "interface-down@5")  # fmt: skip
 TICK_S = 0.01
 FRAME_S = 0.01  # the chair's 10 ms frame burst (Joystick, encoders, speeds, IMU)
 STATUS_S = 0.1  # ChairStatus period
@@ -90,6 +95,8 @@ class Case:
     """The first required code is raised at least this many times."""
     code_bounds: tuple[tuple[str, float], ...] = ()
     """Own detection bounds of further required codes (``detect_s`` bounds the first)."""
+    after_end: tuple[str, ...] | None = None
+    """The only codes that may be raised once the cause has ended (None: not checked)."""
 
 
 def _tilt_detect_s(tilt_deg: float, threshold_deg: float) -> float:
@@ -129,9 +136,6 @@ def build_cases(cfg: Config) -> list[Case]:
     stall_yaw_radps2 = WhillParams().brake_decel_mps2 / cfg.vehicle.track_m
     yaw = mon.yaw_mismatch_radps / stall_yaw_radps2 + mon.yaw_mismatch_ms / 1e3 + next_frame
     motor = mon.motor_mismatch_ms / 1e3 + 3 * cfg.vehicle.motor_time_constant_s + next_frame
-    stale_all = (
-        "JOYSTICK_STALE", "ENCODER_STALE", "IMU_STALE", "ACCEL_STALE", "CHAIR_STATUS_STALE"
-    )  # fmt: skip
     # A counter jump (reboot, bus-off) costs two rejections per message: the wrong sequence and
     # the new reference, rejected until timing.counter_sync_steps (default 1) steps confirm it.
     resync = (1 + tm.counter_sync_steps) * len(INPUT_MESSAGES)
@@ -201,13 +205,9 @@ def build_cases(cfg: Config) -> list[Case]:
         Case("garbage-flood@10", ("FRAMES_REJECTED",), False, 0.5,
              "4000 random frames/s: foreign IDs ignored, damaged frames of ours counted, "
              "drives on", primary="FRAMES_REJECTED", clear_s=1.5),
-        Case("bus-off@10", ("BUS_LOSS",), True, 2 * TICK_S,
-             "nothing crosses the daemon's port: latching stop; the chair also brakes on its "
-             "own command timeout", allowed=(*stale_all, "CHAIR_SAFE_STATE", "FRAMES_REJECTED"),
-             primary="BUS_LOSS", responder=True, max_wrong_sequence=resync),
-        Case("interface-down@10", ("BUS_LOSS",), True, 2 * TICK_S,
-             "as bus-off", allowed=(*stale_all, "CHAIR_SAFE_STATE", "FRAMES_REJECTED"),
-             primary="BUS_LOSS", responder=True, max_wrong_sequence=resync),
+        _bus_loss_case("bus-off@10", resync),
+        _bus_loss_case("interface-down@10", resync),
+        *(_bus_loss_case(name, resync) for name in BUS_LOSS_AT),
         Case("daemon-stall@10", ("CHAIR_SAFE_STATE",), True, 2.0 + next_status,
              "daemon loop blocked 2 s: the chair brakes on its own command timeout; the "
              "daemon, back, sees SafeState and re-arms through neutral",
@@ -241,6 +241,24 @@ def build_cases(cfg: Config) -> list[Case]:
         for message in INPUT_MESSAGES:
             cases.append(_e2e_case(kind, message, joy, enc, imu, chair, next_frame))
     return cases
+
+
+# A bus coming back re-synchronises every counter (wrong-sequence rejections) and may find the
+# chair still in the SafeState its own command timeout put it in; it raises nothing else.
+BUS_RETURN_CODES = ("FRAMES_REJECTED", "CHAIR_SAFE_STATE")
+STALE_ALL = ("JOYSTICK_STALE", "ENCODER_STALE", "IMU_STALE", "ACCEL_STALE", "CHAIR_STATUS_STALE")
+
+
+def _bus_loss_case(name: str, resync: int) -> Case:
+    why = (
+        "nothing crosses the daemon's port: latching stop; the chair also brakes on its own "
+        "command timeout; once the bus is back, nothing but the counters' re-synchronisation"
+    )
+    if not name.startswith("bus-off@10"):
+        why = "as bus-off@10" if name.startswith("bus-off") else "as bus-off"
+    return Case(name, ("BUS_LOSS",), True, 2 * TICK_S, why,
+                allowed=(*STALE_ALL, *BUS_RETURN_CODES), primary="BUS_LOSS", responder=True,
+                max_wrong_sequence=resync, after_end=BUS_RETURN_CODES)  # fmt: skip
 
 
 def _e2e_case(
@@ -403,6 +421,17 @@ def _row_at(rows: list[tuple[float, float, float, int]], t_s: float) -> tuple[fl
     return None
 
 
+def raised_after_end(case: Case, out: Outcome) -> list[dict[str, Any]]:
+    """Faults raised once the cause had ended that ``case.after_end`` does not allow."""
+    if case.after_end is None:
+        return []
+    return [
+        f
+        for f in out.summary["faults_detected"]
+        if f["t_s"] >= out.t_cause_end_s and f["code"] not in case.after_end
+    ]
+
+
 def judge(case: Case, out: Outcome, deadband: float) -> Verdict:
     s = out.summary
     problems: list[str] = []
@@ -429,6 +458,9 @@ def judge(case: Case, out: Outcome, deadband: float) -> Verdict:
     unexpected = set(detected) - required - set(case.allowed)
     if unexpected:
         problems.append(f"unexpected fault bits: {sorted(unexpected)}")
+    late_raised = raised_after_end(case, out)
+    if late_raised:
+        problems.append(f"raised after the cause ended: {late_raised}")
     if case.required:
         times = sum(1 for f in after if f["code"] == case.required[0])
         if times < case.min_detections:
@@ -579,9 +611,13 @@ def _recovery_rule(c: Case) -> str:
         return "none: the process is gone (its restart is systemd's)"
     if not c.stops:
         return f"clears by itself within {c.clear_s:g} s of the cause's end; route finished"
+    rule = "clears after the cause ended, with the stick neutral; route finished"
     if not c.judged_at_rest:
-        return "clears with the stick neutral (judged again on the retry); route finished"
-    return "clears after the cause ended, with the stick neutral; route finished"
+        rule = "clears with the stick neutral (judged again on the retry); route finished"
+    if c.after_end is not None:
+        then = ", ".join(f"`{x}`" for x in c.after_end) or "nothing"
+        rule += f"; raised after the cause ended: {then} at most"
+    return rule
 
 
 def longest_stop(verdicts: list[Verdict]) -> tuple[float, str]:
@@ -606,7 +642,8 @@ def render_matrix(verdicts: list[Verdict], cfg: Config) -> str:
         f" points) with the default configuration on simulated time and injects its fault at"
         f" {INJECT_S:g} s (`wheelassist sim --fault NAME@{INJECT_S:g}`, default durations),"
         f" except `start-deflected` (from power-up), `tick-fuzz` (a NaN stick value past the"
-        f" decoder) and `motor-mismatch-both` (at {STRAIGHT_S:g} s). Detection time is after"
+        f" decoder), `motor-mismatch-both` (at {STRAIGHT_S:g} s) and the bus losses repeated"
+        " at other times of the drive. Detection time is after"
         " the injection; the stop latency is from detection (or, for the chair's own brake,"
         " from its last valid command) to the chair's true standstill, against the deadline of"
         " controller-notes.md choice 5 (for a fault that brakes, the motor controller's brake"
@@ -1041,6 +1078,9 @@ def run_matrix(cases: list[Case], workers: int = 2) -> list[Verdict]:
 
 CASES = build_cases(load_config())
 CASE_NAMES = [c.name for c in CASES]
+# The first test runs every drive (the module fixture): about 5 s of CPU each, two at a time,
+# under three minutes on a quiet machine; pytest's 300 s default was hit on a loaded one.
+pytestmark = pytest.mark.timeout(1200)
 
 
 @pytest.fixture(scope="module")
@@ -1112,6 +1152,19 @@ def test_each_row_is_raised_by_every_case_it_names(matrix: dict[str, Verdict]) -
             assert cases, (fault.name, injection)
             wrong += [(fault.name, c) for c in cases if fault.name not in matrix[c].detected]
     assert wrong == []
+
+
+def test_a_bus_that_comes_back_raises_nothing_but_the_resynchronisation(
+    matrix: dict[str, Verdict],
+) -> None:
+    """Every bus loss of the matrix, at several points of the drive: once the bus is back, no
+    fault is raised but the counters' re-synchronisation and the chair's own SafeState (a
+    spurious TILT 0.6 s after the return was missed while the matrix tried 10 s alone)."""
+    bus_cases = [c for c in CASES if c.name.startswith(("bus-off", "interface-down"))]
+    assert {c.name for c in bus_cases} >= {"bus-off@10", "interface-down@10", *BUS_LOSS_AT}
+    assert all(c.after_end == BUS_RETURN_CODES for c in bus_cases)
+    late = {c.name: raised_after_end(c, matrix[c.name].outcome) for c in bus_cases}
+    assert {name: codes for name, codes in late.items() if codes} == {}
 
 
 def test_degrading_and_latching_expectations_follow_the_table() -> None:
