@@ -3,7 +3,8 @@
 Measures wheelassist against the naive python-can + cantools baseline in one run on this
 machine and writes one flat JSON object (keys documented in bench/README.md), plus a PNG of
 the scaling figure next to it. Benchmarks report; the exit status is 0 whenever every figure
-was produced, 1 when the suite could not run (``bench/`` missing, a run failed).
+was produced, 1 when the suite could not run (``bench/`` missing, a run failed); ``--out`` is
+checked (directory, ``.json``) by the parser before anything runs (``daemon.cliargs``).
 """
 
 from __future__ import annotations
@@ -14,8 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-EXIT_OK = 0
-EXIT_FAILURE = 1
+from daemon.exitcodes import ExitCode
 
 
 def _bench_root() -> Path | None:
@@ -30,7 +30,7 @@ def main(args: argparse.Namespace) -> int:
             "wheelassist: bench: the bench/ directory of a source checkout is needed",
             file=sys.stderr,
         )
-        return EXIT_FAILURE
+        return ExitCode.FAILURE
     if str(root) not in sys.path:
         sys.path.insert(0, str(root))
     from bench.run import run, summary_lines
@@ -44,12 +44,12 @@ def main(args: argparse.Namespace) -> int:
         results = run(bool(args.quick), out_path, log=log)
     except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
         print(f"wheelassist: bench: {exc}", file=sys.stderr)
-        return EXIT_FAILURE
+        return ExitCode.FAILURE
     try:
         out_path.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     except OSError as exc:
         print(f"wheelassist: bench: cannot write {out_path}: {exc}", file=sys.stderr)
-        return EXIT_FAILURE
+        return ExitCode.FAILURE
     print("\n".join(summary_lines(results)))
     print(f"\nwrote {out_path} ({results['bench.duration_s']:.0f} s)")
-    return EXIT_OK
+    return ExitCode.OK

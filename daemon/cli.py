@@ -1,10 +1,10 @@
 """The ``wheelassist`` command line: one console script, one subcommand per job.
 
-Exit codes (documented in the README):
-  0  success (the service stopped cleanly after SIGTERM/SIGINT, a check passed, ...)
-  1  runtime failure (the job could not complete: e.g. a replay mismatch with --compare)
-  2  usage or configuration error (bad flag, unknown key, out-of-range value, unreadable file)
-  3  the CAN bus could not be opened at start
+Exit codes: ``daemon.exitcodes.ExitCode`` (0 success, 1 runtime failure, 2 usage or
+configuration error, 3 the CAN bus could not be opened), per subcommand in the README. Every
+number and every output path on the command line is checked as it is parsed
+(``daemon.cliargs``): a bad one is argparse's error naming the option, status 2, before
+anything runs.
 """
 
 from __future__ import annotations
@@ -16,11 +16,14 @@ from collections.abc import Callable, Sequence
 from typing import cast
 
 from daemon import __version__
+from daemon import cliargs as ca
+from daemon.exitcodes import ExitCode
 
-EXIT_OK = 0
-EXIT_FAILURE = 1
-EXIT_CONFIG = 2
-EXIT_BUS = 3
+# The old names, for the subcommand modules that still import them (same values).
+EXIT_OK = ExitCode.OK
+EXIT_FAILURE = ExitCode.FAILURE
+EXIT_CONFIG = ExitCode.CONFIG
+EXIT_BUS = ExitCode.BUS
 
 Handler = Callable[[argparse.Namespace], int]
 
@@ -42,7 +45,7 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.file, args.overrides)
     print(f"{args.file}: ok (preset {cfg.controller.preset}, n = {cfg.controller.params.n:g})")
-    return EXIT_OK
+    return ExitCode.OK
 
 
 def _lazy(module: str) -> Handler:
@@ -83,19 +86,32 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.add_argument("--route", default="viviani", choices=("viviani", "spiral"))
     p.add_argument("--route-file", metavar="CSV", help="waypoints, header x_m,y_m")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
+    p.add_argument(
+        "--duration", type=ca.seconds, metavar="S", help="stop after S simulated seconds"
+    )
     p.add_argument("--no-assist", action="store_true", help="user-only driving (n = 1)")
     p.add_argument("--realtime", action="store_true", help="pace the simulation in real time")
-    p.add_argument("--log", metavar="FILE", help="record every frame (.blf .asc .log .csv)")
-    p.add_argument("--summary-json", metavar="FILE", help="write the summary as JSON")
+    p.add_argument(
+        "--log",
+        type=ca.output_file(ca.log_suffixes),
+        metavar="FILE",
+        help="record every frame (.blf .asc .log .csv .trc .txt)",
+    )
+    p.add_argument(
+        "--summary-json",
+        type=ca.output_file(ca.SUMMARY_SUFFIXES),
+        metavar="FILE",
+        help="write the summary as JSON",
+    )
     p.add_argument(
         "--fault",
+        type=ca.fault_spec,
         action="append",
         default=[],
         metavar="NAME@SECONDS[:DURATION]",
         help="inject a fault mid-drive (repeatable)",
     )
-    p.add_argument("--seed", type=int, default=1, help="noise seed of the simulated chair")
+    p.add_argument("--seed", type=ca.seed, default=1, help="noise seed of the simulated chair")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.set_defaults(handler=_cmd_sim)
 
@@ -110,15 +126,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--channel", default=None, help="channel, e.g. vcan0")
     p.add_argument("--route", default="viviani", choices=("viviani", "spiral", "none"))
     p.add_argument("--script", metavar="CSV", help="scripted joystick trace t_s,forward,side")
-    p.add_argument("--duration", type=float, metavar="S")
-    p.add_argument("--summary-json", metavar="FILE")
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--duration", type=ca.seconds, metavar="S")
+    p.add_argument("--summary-json", type=ca.output_file(ca.SUMMARY_SUFFIXES), metavar="FILE")
+    p.add_argument("--seed", type=ca.seed, default=1)
     p.set_defaults(handler=_cmd_responder)
 
     p = sub.add_parser("replay", help="re-run a recorded log through tick (and compare)")
     p.add_argument("log", metavar="LOG", help="a python-can log: .blf .asc .log .csv .trc .mf4")
     _add_config_args(p)
-    p.add_argument("--out", metavar="DIR", help="write the computed commands here")
+    p.add_argument(
+        "--out", type=ca.output_dir, metavar="DIR", help="write the computed commands here"
+    )
     p.add_argument("--compare", action="store_true", help="bit-compare with the logged commands")
     p.add_argument("--play", action="store_true", help="play the log onto a live bus instead")
     p.add_argument("--interface", default=None, help="with --play: python-can interface")
@@ -130,23 +148,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.add_argument("--route", action="append", choices=("viviani", "spiral"), default=None)
     p.add_argument("--route-file", metavar="CSV", help="waypoints, header x_m,y_m")
-    p.add_argument("--v-m", dest="v_m", type=float, action="append", default=None, metavar="V")
-    p.add_argument("--seeds", type=int, default=3, metavar="N")
-    p.add_argument("--seed-offset", type=int, default=0, metavar="K")
-    p.add_argument("--out", metavar="DIR", default="out/evaluate")
+    p.add_argument("--v-m", dest="v_m", type=ca.v_m_mps, action="append", default=None, metavar="V")
+    p.add_argument("--seeds", type=ca.seed_count, default=3, metavar="N")
+    p.add_argument("--seed-offset", type=ca.seed, default=0, metavar="K")
+    p.add_argument("--out", type=ca.output_dir, metavar="DIR", default="out/evaluate")
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(handler=_cmd_evaluate)
 
     p = sub.add_parser("bench", help="benchmark wheelassist against a naive baseline daemon")
     p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
-    p.add_argument("--out", metavar="FILE.json", default="bench.json")
+    p.add_argument(
+        "--out", type=ca.output_file(ca.SUMMARY_SUFFIXES), metavar="FILE.json", default="bench.json"
+    )
     p.set_defaults(handler=_cmd_bench)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as stop:  # argparse: --help or --version (0), a usage error (2)
+        return int(stop.code or 0)
     handler: Handler = args.handler
     from daemon.config import ConfigError
 
@@ -155,9 +177,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as err:
         for problem in err.problems:
             print(f"wheelassist: config: {problem}", file=sys.stderr)
-        return EXIT_CONFIG
+        return ExitCode.CONFIG
     except KeyboardInterrupt:
-        return EXIT_FAILURE
+        return ExitCode.FAILURE
 
 
 if __name__ == "__main__":

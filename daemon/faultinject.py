@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from daemon.cliargs import MAX_DURATION_S
 from drivers.whill_sim import ImuFault, MotorFault, Wheel
 from drivers.whill_sim.node import FrameFault
 
@@ -265,31 +266,42 @@ CATALOGUE: dict[str, FaultKind] = {
     ),
 }
 
-_SPEC = re.compile(
-    r"^(?P<name>[a-z-]+)(?:/(?P<msg>[A-Za-z]+))?@(?P<t>[0-9.]+)(?::(?P<d>[0-9.]+))?$"
-)
+_SPEC = re.compile(r"^(?P<name>[a-z-]+)(?:/(?P<msg>[A-Za-z]+))?@(?P<t>[^:@]+)(?::(?P<d>[^:@]+))?$")
 
 
 def parse_spec(text: str) -> FaultSpec:
+    """``NAME[/MESSAGE]@SECONDS[:DURATION]``; a ValueError says what is wrong with ``text``
+    (the CLI's ``--fault`` validator passes it on as the option's error)."""
     m = _SPEC.match(text.strip())
     if m is None:
-        raise ValueError(f"--fault {text!r}: expected NAME[/MESSAGE]@SECONDS[:DURATION]")
+        raise ValueError(f"{text!r}: expected NAME[/MESSAGE]@SECONDS[:DURATION]")
     name = m["name"]
     kind = CATALOGUE.get(name)
     if kind is None:
-        raise ValueError(f"--fault {text!r}: unknown fault (known: {', '.join(CATALOGUE)})")
+        raise ValueError(f"{text!r}: unknown fault {name!r} (known: {', '.join(CATALOGUE)})")
     msg = m["msg"]
     if msg is not None and (not kind.takes_message or msg not in INPUT_MESSAGES):
         allowed = ", ".join(INPUT_MESSAGES) if kind.takes_message else "none"
-        raise ValueError(f"--fault {text!r}: message {msg!r} not allowed here ({allowed})")
-    try:
-        t_s = float(m["t"])
-        dur = float(m["d"]) if m["d"] is not None else kind.default_s
-    except ValueError:
-        raise ValueError(f"--fault {text!r}: times must be numbers of seconds") from None
-    if not math.isfinite(t_s) or (dur is not None and not (math.isfinite(dur) and dur > 0)):
-        raise ValueError(f"--fault {text!r}: times must be finite, DURATION > 0")
+        raise ValueError(f"{text!r}: message {msg!r} not allowed here ({allowed})")
+    t_s = _spec_seconds(text, "SECONDS", m["t"], zero_ok=True)
+    dur = kind.default_s if m["d"] is None else _spec_seconds(text, "DURATION", m["d"])
     return FaultSpec(name, msg, t_s, dur)
+
+
+def _spec_seconds(text: str, part: str, value: str, *, zero_ok: bool = False) -> float:
+    """One time of a spec: a number of seconds, at most MAX_DURATION_S (> 0 unless
+    ``zero_ok``: a fault may start at power-up, but a duration of none is no fault)."""
+    try:
+        seconds = float(value)
+    except ValueError:
+        raise ValueError(f"{text!r}: {part} {value!r} is not a number of seconds") from None
+    above_floor = seconds >= 0.0 if zero_ok else seconds > 0.0
+    if not (math.isfinite(seconds) and above_floor):
+        lowest = ">= 0" if zero_ok else "> 0"
+        raise ValueError(f"{text!r}: {part} must be finite and {lowest} s, got {value!r}")
+    if seconds > MAX_DURATION_S:
+        raise ValueError(f"{text!r}: {part} {value!r} is past {MAX_DURATION_S:g} s")
+    return seconds
 
 
 def hooks_for(spec: FaultSpec) -> list[tuple[int, Action]]:
@@ -304,6 +316,9 @@ def hooks_for(spec: FaultSpec) -> list[tuple[int, Action]]:
 
 def hooks_from_specs(specs: list[str]) -> tuple[list[tuple[int, Action]], list[dict[str, Any]]]:
     """Hooks for the simulation and the ``faults_injected`` list of the summary."""
-    parsed = [parse_spec(s) for s in specs]
+    try:
+        parsed = [parse_spec(s) for s in specs]
+    except ValueError as exc:
+        raise ValueError(f"--fault {exc}") from None
     hooks = [h for spec in parsed for h in hooks_for(spec)]
     return hooks, [p.as_dict() for p in parsed]

@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from daemon.cli import EXIT_CONFIG, EXIT_FAILURE, EXIT_OK
 from daemon.config import ConfigError
+from daemon.exitcodes import ExitCode
 from daemon.settings import Config, load_config
 from daemon.simulation import SimResult, Simulation, make_route
 from drivers.whill_sim import RouteFollower, load_route_csv
@@ -79,7 +79,7 @@ def main(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, overrides)
     try:
         sim = build_simulation(args, cfg)
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, NotImplementedError) as exc:
         # A bad route file, log path or fault spec is a usage error, not a crash.
         raise ConfigError([str(exc)]) from None
     try:
@@ -94,8 +94,8 @@ def main(args: argparse.Namespace) -> int:
     if args.summary_json:
         Path(args.summary_json).write_text(json.dumps(result.summary(), indent=2) + "\n")
     if result.crashed:
-        return EXIT_FAILURE
-    return EXIT_OK if result.limit_violations == 0 else EXIT_FAILURE
+        return ExitCode.FAILURE
+    return ExitCode.OK if result.limit_violations == 0 else ExitCode.FAILURE
 
 
-__all__ = ["EXIT_CONFIG", "build_simulation", "format_summary", "main"]
+__all__ = ["build_simulation", "format_summary", "main"]

@@ -296,7 +296,12 @@ def test_main_exit_codes(tmp_path: Path) -> None:
     bad_script = tmp_path / "bad.csv"
     bad_script.write_text("time,forward,side\n0,0,0\n", encoding="utf-8")
     assert main(parse("--interface", "virtual", "--script", str(bad_script))) == 2
-    assert main(parse("--interface", "virtual", "--duration", "-1")) == 2
+    with pytest.raises(SystemExit) as refused:  # the parser refuses it (daemon.cliargs)
+        parse("--interface", "virtual", "--duration", "-1")
+    assert refused.value.code == 2
+    built = parse("--interface", "virtual")
+    built.duration = -1.0  # and main, for a namespace built by hand
+    assert main(built) == 2
     assert main(parse("--set", "bus.bitrate=5")) == 2  # validated by the config loader
     assert main(parse("--interface", "no-such-interface", "--duration", "0.1")) == 3
 

@@ -13,9 +13,9 @@ node's current time, so a node built at ``t0_us = 0`` starts at 0 whenever the r
 - The run ends after ``duration_s``, when ``stop`` is set (SIGTERM/SIGINT in ``main``), or when
   the bus is closed under it; it then returns a ``ResponderSummary``.
 
-``main`` is ``wheelassist responder``. Exit codes as ``daemon.cli``: 0 ended by duration or
-signal, 1 the bus failed during the run or the summary could not be written, 2 usage or
-configuration error, 3 the bus could not be opened.
+``main`` is ``wheelassist responder``. Exit codes (``daemon.exitcodes.ExitCode``): 0 ended by
+duration or signal, 1 the bus failed during the run or the summary could not be written, 2
+usage or configuration error, 3 the bus could not be opened.
 """
 
 from __future__ import annotations
@@ -37,7 +37,9 @@ from typing import Any
 import can
 import numpy as np
 
+from daemon.cliargs import MAX_DURATION_S
 from daemon.config import ConfigError
+from daemon.exitcodes import ExitCode
 from drivers.bus import (
     AsyncFrameSource,
     BusConfig,
@@ -63,11 +65,6 @@ from drivers.whill_sim.model import WhillModel, WhillParams
 from drivers.whill_sim.node import COMMAND_MESSAGE, SafeStateEvent, WhillNode
 
 LOG = logging.getLogger(__name__)
-
-EXIT_OK = 0
-EXIT_FAILURE = 1
-EXIT_CONFIG = 2
-EXIT_BUS = 3
 
 MAX_WAIT_S = 0.05
 """Longest single wait for a frame: bounds how soon a set ``stop`` is noticed."""
@@ -338,11 +335,18 @@ def load_bus_config(args: argparse.Namespace) -> BusConfig:
 
 
 def _duration(args: argparse.Namespace) -> float | None:
+    """``--duration`` again (the parser checks it: ``daemon.cliargs.seconds``), for callers that
+    build the namespace themselves."""
     duration = args.duration
     if duration is None:
         return None
-    if not (math.isfinite(duration) and duration >= 0.0):
-        raise ConfigError([f"--duration {duration!r}: expected a finite number of seconds >= 0"])
+    if not (math.isfinite(duration) and 0.0 < duration <= MAX_DURATION_S):
+        raise ConfigError(
+            [
+                f"--duration {duration!r}: expected a finite number of seconds > 0 "
+                f"(at most {MAX_DURATION_S:g})"
+            ]
+        )
     return float(duration)
 
 
@@ -380,7 +384,7 @@ def main(args: argparse.Namespace) -> int:
     except ConfigError as err:
         for problem in err.problems:
             print(f"wheelassist: config: {problem}", file=sys.stderr)
-        return EXIT_CONFIG
+        return ExitCode.CONFIG
     codec = Codec.from_dbc()
     model = WhillModel(WhillParams(), rng=np.random.default_rng(args.seed))
     node = WhillNode(model, joystick, codec)
@@ -388,7 +392,7 @@ def main(args: argparse.Namespace) -> int:
         bus = open_bus(config, receive_ids=[codec.arbitration_id(COMMAND_MESSAGE)])
     except BusOpenError as err:
         print(f"wheelassist: {err}", file=sys.stderr)
-        return EXIT_BUS
+        return ExitCode.BUS
     try:
         summary = asyncio.run(_serve(bus, node, duration_s, config))
     finally:
@@ -401,7 +405,7 @@ def main(args: argparse.Namespace) -> int:
         ),
         file=sys.stderr,
     )
-    status = EXIT_FAILURE if summary.ended_by == "bus-closed" else EXIT_OK
+    status = ExitCode.FAILURE if summary.ended_by == "bus-closed" else ExitCode.OK
     if args.summary_json:
         try:
             Path(args.summary_json).write_text(
@@ -409,8 +413,8 @@ def main(args: argparse.Namespace) -> int:
             )
         except OSError as exc:
             print(f"wheelassist: cannot write {args.summary_json}: {exc}", file=sys.stderr)
-            status = EXIT_FAILURE
-    return status
+            status = ExitCode.FAILURE
+    return int(status)
 
 
 __all__ = [

@@ -1,0 +1,210 @@
+"""Validation of the ``wheelassist`` command line: argparse ``type=`` validators for numbers and
+the checks of output paths, shared by every subcommand's parser in ``daemon.cli``.
+
+Every value is judged when the command line is parsed, before anything runs: a bad one is an
+``argparse.ArgumentTypeError`` that names what was expected and what came, which argparse
+prints with the option's name and the usage line, exiting 2 (``ExitCode.USAGE``):
+
+    wheelassist sim: error: argument --duration: expected a finite number of seconds > 0
+    (at most 86400), got 'inf'
+
+Without this a ``--duration inf`` was an OverflowError traceback, ``-1`` a run of no time with
+status 0, and a ``--summary-json`` into a missing directory a traceback after the whole run.
+
+Numbers: non-finite values are refused everywhere, as are zero or negative ones where they mean
+nothing, and values past a bound no use needs (a day of driving, a thousand seeds), which are
+typos. Output paths: a file's directory must exist and be writable, its suffix one the writer
+knows; a directory is created by its subcommand (replay, evaluate), so its nearest existing
+ancestor must be a writable directory. The checks are repeated by nothing later: the writers
+still handle an OSError (the disk can fill during the run), without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+MAX_DURATION_S = 86_400.0
+"""A day of driving, simulated or real: a longer run or a fault later than that is a typo."""
+MAX_SEED = 2**32 - 1
+MAX_SEEDS = 1000
+"""Seeds per route and v_m in ``evaluate`` (each is two drives): past this, hours of runs."""
+SUMMARY_SUFFIXES = (".json",)
+LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".txt")
+"""What python-can's ``Logger`` writes without extras; ``.mf4`` only with asammdf installed."""
+
+
+def _float(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def _int(text: str) -> int | None:
+    try:
+        return int(text)
+    except ValueError:
+        return None
+
+
+def seconds(text: str) -> float:
+    """A duration or a time in a run: finite, > 0, at most ``MAX_DURATION_S``."""
+    value = _float(text)
+    if value is None or not (math.isfinite(value) and 0.0 < value <= MAX_DURATION_S):
+        raise argparse.ArgumentTypeError(
+            f"expected a finite number of seconds > 0 (at most {MAX_DURATION_S:g}), got {text!r}"
+        )
+    return value
+
+
+def seed(text: str) -> int:
+    """A noise seed: an integer from 0 to ``MAX_SEED`` (numpy refuses negative ones)."""
+    value = _int(text)
+    if value is None or not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(
+            f"expected an integer seed from 0 to {MAX_SEED}, got {text!r}"
+        )
+    return value
+
+
+def seed_count(text: str) -> int:
+    """How many seeds: an integer from 1 to ``MAX_SEEDS``."""
+    value = _int(text)
+    if value is None or not 1 <= value <= MAX_SEEDS:
+        raise argparse.ArgumentTypeError(
+            f"expected a whole number of seeds from 1 to {MAX_SEEDS}, got {text!r}"
+        )
+    return value
+
+
+def v_m_mps(text: str) -> float:
+    """The paper's v_m: a finite speed > 0, at most the declared maximum of
+    ``limits.max_forward_mps`` (the envelope ``evaluate`` lifts to v_m cannot go further)."""
+    hi = _max_forward_hi_mps()
+    value = _float(text)
+    if value is None or not (math.isfinite(value) and 0.0 < value <= hi):
+        raise argparse.ArgumentTypeError(
+            f"expected a finite speed in m/s > 0 (at most {hi:g}, the declared maximum of "
+            f"limits.max_forward_mps), got {text!r}"
+        )
+    return value
+
+
+def _max_forward_hi_mps() -> float:
+    import dataclasses
+
+    from daemon.params import spec_of
+    from daemon.safety import Limits
+
+    for f in dataclasses.fields(Limits):
+        spec = spec_of(f)
+        if f.name == "max_forward_mps" and spec is not None and spec.hi is not None:
+            return spec.hi
+    raise AssertionError("limits.max_forward_mps declares no maximum")
+
+
+def fault_spec(text: str) -> str:
+    """A ``--fault NAME[/MESSAGE]@SECONDS[:DURATION]``, checked whole (name, message, times)."""
+    from daemon.faultinject import parse_spec
+
+    try:
+        parse_spec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+# ----------------------------------------------------------------------------- output paths
+
+
+def log_suffixes() -> tuple[str, ...]:
+    if importlib.util.find_spec("asammdf") is not None:
+        return (*LOG_SUFFIXES, ".mf4")
+    return LOG_SUFFIXES
+
+
+def _writable_dir(path: Path) -> str | None:
+    """Why ``path`` cannot take new files, or None."""
+    if not path.is_dir():
+        return f"{path} is not a directory"
+    if not os.access(path, os.W_OK | os.X_OK):
+        return f"directory {path} is not writable"
+    return None
+
+
+def output_file_problem(text: str, suffixes: tuple[str, ...]) -> str | None:
+    """Why a file cannot be written at ``text`` (format by suffix), or None."""
+    if not text:
+        return "expected a file name, got ''"
+    path = Path(text)
+    if path.suffix.lower() not in suffixes:
+        known = " ".join(suffixes)
+        return f"{text}: unknown format {path.suffix!r} (expected {known})"
+    if path.is_dir():
+        return f"{text} is a directory"
+    parent = path.parent
+    if not parent.exists():
+        return f"{text}: directory {parent} does not exist"
+    problem = _writable_dir(parent)
+    if problem is None and path.exists() and not os.access(path, os.W_OK):
+        problem = f"{text} exists and is not writable"
+    return None if problem is None else f"{text}: {problem}"
+
+
+def output_dir_problem(text: str) -> str | None:
+    """Why a directory cannot be written (created if missing, with its parents), or None."""
+    if not text:
+        return "expected a directory, got ''"
+    path = Path(text)
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    problem = _writable_dir(existing)
+    if problem is None:
+        return None
+    return f"{text}: {problem}" if existing == path else f"{text} cannot be created: {problem}"
+
+
+def output_file(suffixes: tuple[str, ...] | Callable[[], tuple[str, ...]]) -> Callable[[str], str]:
+    """An argparse ``type=`` for an output file of one of ``suffixes``."""
+
+    def check(text: str) -> str:
+        known = suffixes() if callable(suffixes) else suffixes
+        problem = output_file_problem(text, known)
+        if problem is not None:
+            raise argparse.ArgumentTypeError(problem)
+        return text
+
+    return check
+
+
+def output_dir(text: str) -> str:
+    """An argparse ``type=`` for an output directory its subcommand creates."""
+    problem = output_dir_problem(text)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(problem)
+    return text
+
+
+__all__ = [
+    "LOG_SUFFIXES",
+    "MAX_DURATION_S",
+    "MAX_SEED",
+    "MAX_SEEDS",
+    "SUMMARY_SUFFIXES",
+    "fault_spec",
+    "log_suffixes",
+    "output_dir",
+    "output_dir_problem",
+    "output_file",
+    "output_file_problem",
+    "seconds",
+    "seed",
+    "seed_count",
+    "v_m_mps",
+]

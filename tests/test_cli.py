@@ -1,0 +1,182 @@
+"""The command line: numbers and output paths refused with the option named, before anything
+runs; the one exit-code table.
+
+Most cases call ``daemon.cli.main`` in-process (argparse errors come back as status 2 with the
+message on stderr); the few where the console script itself matters run it as a subprocess,
+each a 2 s drive at most.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from daemon.cli import build_parser, main
+from daemon.exitcodes import ExitCode
+
+REPO = Path(__file__).resolve().parent.parent
+WHEELASSIST = Path(sys.executable).parent / "wheelassist"
+
+
+def _cli(*argv: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(WHEELASSIST), *argv], capture_output=True, text=True, timeout=120, check=False
+    )
+
+
+def _usage_error(capsys: pytest.CaptureFixture[str], *argv: str) -> str:
+    """``main(argv)`` refused the command line: status 2, its message on stderr."""
+    status = main(list(argv))
+    err = capsys.readouterr().err
+    assert status == ExitCode.USAGE, err
+    assert "Traceback" not in err
+    return err
+
+
+# ------------------------------------------------------------------- numbers, option named
+
+BAD_NUMBERS = [
+    (("sim",), "--duration", value)
+    for value in ("inf", "1e309", "nan", "-1", "0", "-inf", "ten", "1e6")
+] + [
+    (("sim",), "--seed", "-1"),
+    (("sim",), "--seed", "1.5"),
+    (("sim",), "--seed", str(2**64)),
+    (("responder", "--interface", "virtual"), "--duration", "inf"),
+    (("responder", "--interface", "virtual"), "--duration", "-1"),
+    (("responder", "--interface", "virtual"), "--seed", "-3"),
+    (("evaluate",), "--v-m", "nan"),
+    (("evaluate",), "--v-m", "0"),
+    (("evaluate",), "--v-m", "-2"),
+    (("evaluate",), "--v-m", "1e309"),
+    (("evaluate",), "--v-m", "4"),
+    (("evaluate",), "--seeds", "0"),
+    (("evaluate",), "--seeds", "-1"),
+    (("evaluate",), "--seeds", "100000"),
+    (("evaluate",), "--seed-offset", "-1"),
+    (("evaluate",), "--seed-offset", "nan"),
+]
+
+
+@pytest.mark.parametrize(("head", "option", "value"), BAD_NUMBERS)
+def test_every_bad_number_is_refused_naming_its_option(
+    capsys: pytest.CaptureFixture[str], head: tuple[str, ...], option: str, value: str
+) -> None:
+    err = _usage_error(capsys, *head, f"{option}={value}")
+    assert f"error: argument {option}: expected " in err
+    assert f"got {value!r}" in err
+
+
+@pytest.mark.parametrize(
+    ("spec", "says"),
+    [
+        ("tilt@inf", "SECONDS must be finite and >= 0 s, got 'inf'"),
+        ("tilt@nan", "SECONDS must be finite and >= 0 s, got 'nan'"),
+        ("tilt@-1", "SECONDS must be finite and >= 0 s, got '-1'"),
+        ("tilt@1e309", "SECONDS must be finite and >= 0 s"),
+        ("tilt@5:0", "DURATION must be finite and > 0 s, got '0'"),
+        ("tilt@5:inf", "DURATION must be finite and > 0 s, got 'inf'"),
+        ("tilt@100000", "SECONDS '100000' is past 86400 s"),
+        ("tilt@x", "SECONDS 'x' is not a number of seconds"),
+        ("tilt", "expected NAME[/MESSAGE]@SECONDS[:DURATION]"),
+        ("nope@5", "unknown fault 'nope'"),
+        ("bad-crc/Nope@5", "message 'Nope' not allowed here"),
+    ],
+)
+def test_a_bad_fault_spec_is_refused_naming_the_option_and_the_part(
+    capsys: pytest.CaptureFixture[str], spec: str, says: str
+) -> None:
+    err = _usage_error(capsys, "sim", "--fault", spec)
+    assert f"error: argument --fault: {spec!r}: " in err
+    assert says in err
+
+
+def test_good_numbers_pass_through() -> None:
+    args = build_parser().parse_args(
+        ["sim", "--duration", "2.5", "--seed", "7", "--fault", "tilt@1e3:2"]
+    )
+    assert (args.duration, args.seed, args.fault) == (2.5, 7, ["tilt@1e3:2"])
+    args = build_parser().parse_args(
+        ["evaluate", "--v-m", "3.5", "--seeds", "2", "--seed-offset", "100"]
+    )
+    assert (args.v_m, args.seeds, args.seed_offset) == ([3.5], 2, 100)
+
+
+def test_sim_duration_inf_is_a_usage_error_not_a_traceback() -> None:
+    # Reproduction: an OverflowError traceback (status 1); `-1` ran for no time with status 0.
+    for value in ("inf", "-1"):
+        done = _cli("sim", "--duration", value, "--quiet")
+        assert done.returncode == ExitCode.USAGE, done.stderr
+        assert "Traceback" not in done.stderr
+        assert "argument --duration: expected a finite number of seconds > 0" in done.stderr
+        assert f"got {value!r}" in done.stderr
+        assert done.stdout == "", "nothing ran"
+
+
+# ------------------------------------------------------------------------- output paths
+
+
+def _output_cases(tmp: Path) -> list[tuple[tuple[str, ...], str]]:
+    """(command line, what the message must say) for every output option of every command."""
+    a_file = tmp / "a-file"
+    a_file.write_text("x")
+    missing = tmp / "missing" / "dir"
+    return [
+        (("sim", "--summary-json", str(missing / "s.json")), "does not exist"),
+        (("sim", "--summary-json", str(a_file / "s.json")), "is not a directory"),
+        (("sim", "--summary-json", str(tmp / "s.yaml")), "unknown format '.yaml'"),
+        (("sim", "--summary-json", str(tmp)), "unknown format ''"),
+        (("sim", "--log", str(missing / "d.blf")), "does not exist"),
+        (("sim", "--log", str(tmp / "d.pcap")), "unknown format '.pcap'"),
+        (("responder", "--summary-json", str(missing / "s.json")), "does not exist"),
+        (("replay", "x.blf", "--out", str(a_file)), "is not a directory"),
+        (("replay", "x.blf", "--out", str(a_file / "sub")), "cannot be created"),
+        (("evaluate", "--out", str(a_file / "sub" / "sub")), "cannot be created"),
+        (("bench", "--out", str(missing / "b.json")), "does not exist"),
+        (("bench", "--out", str(tmp / "b.csv")), "unknown format '.csv'"),
+    ]
+
+
+def test_every_output_path_is_checked_before_anything_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for argv, says in _output_cases(tmp_path):
+        option = next(a for a in argv if a.startswith("--"))
+        err = _usage_error(capsys, *argv)
+        assert f"error: argument {option}: " in err and says in err, (argv, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"], "nothing was written"
+
+
+def test_output_directories_that_their_command_creates_are_accepted(tmp_path: Path) -> None:
+    new = tmp_path / "new" / "deeper"
+    args = build_parser().parse_args(["replay", "x.blf", "--out", str(new)])
+    assert args.out == str(new)
+    args = build_parser().parse_args(["evaluate", "--out", str(new)])
+    assert args.out == str(new)
+    assert not (tmp_path / "new").exists(), "checked, not created, by the parser"
+
+
+def test_sim_summary_json_into_a_missing_directory_fails_at_once() -> None:
+    # Reproduction: the whole drive ran, then a FileNotFoundError traceback.
+    done = _cli("sim", "--duration", "2", "--quiet", "--summary-json", "/nonexistent/dir/s.json")
+    assert done.returncode == ExitCode.USAGE, done.stderr
+    assert "Traceback" not in done.stderr
+    says = "argument --summary-json: /nonexistent/dir/s.json: directory /nonexistent/dir does"
+    assert f"{says} not exist" in done.stderr
+    assert done.stdout == "", "refused before the run"
+
+
+# ---------------------------------------------------------------------- exit-code table
+
+
+def test_exit_codes_are_one_table() -> None:
+    assert [(c.name, int(c)) for c in ExitCode] == [
+        ("OK", 0),
+        ("FAILURE", 1),
+        ("USAGE", 2),
+        ("BUS", 3),
+    ]
+    assert ExitCode.CONFIG is ExitCode.USAGE
