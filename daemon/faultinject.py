@@ -305,9 +305,16 @@ def _spec_seconds(text: str, part: str, value: str, *, zero_ok: bool = False) ->
 
 
 def hooks_for(spec: FaultSpec) -> list[tuple[int, Action]]:
+    """The start hook (which also lists the spec in the result's ``faults_injected``) and, for a
+    fault that lasts, the end hook."""
     kind = CATALOGUE[spec.name]
     t0 = round(spec.t_s * 1e6)
-    hooks: list[tuple[int, Action]] = [(t0, lambda sim, t: kind.start(sim, t, spec))]
+
+    def start(sim: Simulation, t: int) -> None:
+        kind.start(sim, t, spec)
+        sim.result.faults_injected.append(spec.as_dict())
+
+    hooks: list[tuple[int, Action]] = [(t0, start)]
     end = kind.end
     if end is not None and spec.duration_s is not None:
         hooks.append((t0 + round(spec.duration_s * 1e6), lambda sim, t: end(sim, t, spec)))
@@ -315,7 +322,8 @@ def hooks_for(spec: FaultSpec) -> list[tuple[int, Action]]:
 
 
 def hooks_from_specs(specs: list[str]) -> tuple[list[tuple[int, Action]], list[dict[str, Any]]]:
-    """Hooks for the simulation and the ``faults_injected`` list of the summary."""
+    """Hooks for the simulation and the result's ``faults_scheduled`` list (a spec's start
+    hook lists it in ``faults_injected`` when it fires)."""
     try:
         parsed = [parse_spec(s) for s in specs]
     except ValueError as exc:

@@ -45,10 +45,19 @@ def format_summary(result: SimResult) -> str:
         f"  envelope clips      {s['envelope_clips']}",
         f"  limit violations    {s['limit_violations']}",
         f"  faults              {faults}",
-        f"  stop latencies      {latencies} (late: {s['stops_late']})",
+        f"  stop latencies      {latencies} (late: {s['stops_late']}, "
+        f"unfinished: {s['stops_unfinished']})",
         f"  frames rejected     {rejected}",
     ]
+    if s["faults_injected"] or s["faults_not_reached"]:
+        lines.append(f"  faults injected     {_specs(s['faults_injected'])}")
+    if s["faults_not_reached"]:
+        lines.append(f"  not reached         {_specs(s['faults_not_reached'])} (after the end)")
     return "\n".join(lines)
+
+
+def _specs(specs: list[dict[str, Any]]) -> str:
+    return ", ".join(f"{f['name']}@{f['t_s']:g}" for f in specs) or "none"
 
 
 def build_simulation(args: argparse.Namespace, cfg: Config) -> Simulation:
@@ -56,8 +65,8 @@ def build_simulation(args: argparse.Namespace, cfg: Config) -> Simulation:
     from daemon.recorder import open_sync_recorder
 
     points = load_route_csv(args.route_file) if args.route_file else make_route(args.route)
-    recorder = open_sync_recorder(Path(args.log)) if args.log else None
     hooks, specs = hooks_from_specs(args.fault)
+    recorder = open_sync_recorder(Path(args.log)) if args.log else None
     sim = Simulation(
         cfg,
         RouteFollower(points),
@@ -68,8 +77,37 @@ def build_simulation(args: argparse.Namespace, cfg: Config) -> Simulation:
         hooks=hooks,
         status=_status_printer(args.quiet),
     )
-    sim.result.faults_injected = specs
+    sim.result.faults_scheduled = specs
     return sim
+
+
+def exit_status(result: SimResult) -> ExitCode:
+    """FAILURE for a crash, a command outside the envelope or a stop past its deadline; a stop
+    still running at the end within its deadline (``unfinished``) is no failure."""
+    if result.crashed or result.limit_violations or result.stops_late:
+        return ExitCode.FAILURE
+    return ExitCode.OK
+
+
+def _run(sim: Simulation) -> SimResult:
+    """The run; an exception inside it is a crash: one line, no traceback, the summary of
+    what was measured up to it still goes out."""
+    try:
+        return sim.run()
+    except Exception as exc:
+        result = sim.result
+        result.crashed = True
+        print(f"\nwheelassist sim: crashed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return result
+
+
+def _write_summary(path: str, result: SimResult) -> bool:
+    try:
+        Path(path).write_text(json.dumps(result.summary(), indent=2) + "\n", encoding="utf-8")
+    except OSError as exc:  # checked before the run; the disk can still fill meanwhile
+        print(f"wheelassist sim: cannot write {path}: {exc}", file=sys.stderr)
+        return False
+    return True
 
 
 def main(args: argparse.Namespace) -> int:
@@ -82,20 +120,14 @@ def main(args: argparse.Namespace) -> int:
     except (ValueError, OSError, NotImplementedError) as exc:
         # A bad route file, log path or fault spec is a usage error, not a crash.
         raise ConfigError([str(exc)]) from None
-    try:
-        result = sim.run()
-    except Exception as exc:  # the summary still goes out, marked as a crash
-        result = sim.result
-        result.crashed = True
-        print(f"\nwheelassist sim: crashed: {exc!r}", file=sys.stderr)
+    result = _run(sim)
     if not args.quiet and sys.stdout.isatty():
         print()
     print(format_summary(result))
-    if args.summary_json:
-        Path(args.summary_json).write_text(json.dumps(result.summary(), indent=2) + "\n")
-    if result.crashed:
-        return ExitCode.FAILURE
-    return ExitCode.OK if result.limit_violations == 0 else ExitCode.FAILURE
+    status = exit_status(result)
+    if args.summary_json and not _write_summary(args.summary_json, result):
+        status = ExitCode.FAILURE
+    return int(status)
 
 
-__all__ = ["build_simulation", "format_summary", "main"]
+__all__ = ["build_simulation", "exit_status", "format_summary", "main"]

@@ -10,7 +10,8 @@ and the daemon's tick schedule), so a run is deterministic and as fast as the ma
 
 Besides driving, the simulation is the test bench: every sent command is checked again by
 ``safety.violations`` (through the tick's monitor), every stop is timed from its detection to
-the chair's true standstill and compared with its deadline (controller-notes.md choice 5),
+the chair's true standstill and compared with its deadline (controller-notes.md choice 5; one
+still running when the run ends is ``unfinished`` until its deadline has passed, then late),
 and the summary has the keys the CLI's ``--summary-json`` promises.
 """
 
@@ -45,6 +46,9 @@ from drivers.whill_sim.node import WhillNode
 STANDSTILL_MPS = 0.01
 STANDSTILL_RADPS = 0.02
 TICK_PHASE_US = 3_000  # daemon ticks sit 3 ms after the chair's 10 ms frame burst
+# How a stop ended (StopRecord.status): at standstill by its deadline, past it, or cut short by
+# the end of the run before its deadline.
+STOP_IN_TIME, STOP_LATE, STOP_UNFINISHED = "in-time", "late", "unfinished"
 _channel_ids = itertools.count()
 
 
@@ -70,6 +74,18 @@ class StopRecord:
             return None
         return (self.t_standstill_us - self.t_detect_us) / 1000.0
 
+    def status(self, end_us: int) -> str:
+        """``in-time``, ``late``, or ``unfinished``: still running when the run ended at
+        ``end_us`` with its deadline not yet reached (it could still make it; a run cut short
+        by ``--duration`` proves nothing either way). One past its deadline is late, at
+        standstill or not."""
+        latency_ms = self.latency_ms
+        if latency_ms is None:
+            if (end_us - self.t_detect_us) / 1000.0 <= self.deadline_ms:
+                return STOP_UNFINISHED
+            return STOP_LATE
+        return STOP_LATE if latency_ms > self.deadline_ms else STOP_IN_TIME
+
 
 @dataclass(slots=True)
 class SimResult:
@@ -93,12 +109,36 @@ class SimResult:
     modes_seen: list[str] = field(default_factory=list)
     crashed: bool = False
     shutdown_done_s: float | None = None
+    faults_scheduled: list[dict[str, Any]] = field(default_factory=list)
+    """Every ``--fault`` of the run, as given (``faultinject.hooks_from_specs``)."""
     faults_injected: list[dict[str, Any]] = field(default_factory=list)
+    """Those whose start time the run reached (listed by the fault's start hook)."""
     trace: list[tuple[float, ...]] = field(default_factory=list)
+    end_us: int = 0
+    """Simulated time at which the run ended (crashed or not)."""
+
+    def _stops_with(self, status: str) -> int:
+        return sum(1 for s in self.stops if s.status(self.end_us) == status)
 
     @property
     def stops_late(self) -> int:
-        return sum(1 for s in self.stops if s.latency_ms is None or s.latency_ms > s.deadline_ms)
+        return self._stops_with(STOP_LATE)
+
+    @property
+    def stops_unfinished(self) -> int:
+        return self._stops_with(STOP_UNFINISHED)
+
+    @property
+    def faults_not_reached(self) -> list[dict[str, Any]]:
+        """Scheduled faults the run ended before (e.g. ``tilt@50`` in a 10 s drive)."""
+        pending = list(self.faults_injected)
+        missing = []
+        for spec in self.faults_scheduled:
+            if spec in pending:
+                pending.remove(spec)
+            else:
+                missing.append(spec)
+        return missing
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -123,14 +163,17 @@ class SimResult:
                     "speed_mps": round(s.speed_mps, 3),
                     "latency_ms": None if s.latency_ms is None else round(s.latency_ms, 1),
                     "deadline_ms": round(s.deadline_ms, 1),
+                    "status": s.status(self.end_us),
                 }
                 for s in self.stops
             ],
             "stops_late": self.stops_late,
+            "stops_unfinished": self.stops_unfinished,
             "frames_rejected": self.frames_rejected,
             "frames_lost": self.frames_lost,
             "responder_timeouts": self.responder_timeouts,
             "faults_injected": self.faults_injected,
+            "faults_not_reached": self.faults_not_reached,
             "crashed": self.crashed,
             "shutdown_done_s": self.shutdown_done_s,
         }
@@ -213,10 +256,12 @@ class Simulation:
     # -------------------------------------------------------------------------- running
 
     def run(self) -> SimResult:
+        """The drive; on an exception the result still holds what was measured up to it."""
         try:
             self.record_start()
             self._run()
         finally:
+            self._collect()
             self.daemon_bus.shutdown()
             self.chair_bus.shutdown()
             if self.recorder is not None:
@@ -270,6 +315,10 @@ class Simulation:
                 elif t >= settle_until_us and self._standstill():
                     self.result.finished = True
                     break
+
+    def _collect(self) -> None:
+        """The run's totals into the result, at its end or at a crash."""
+        self.result.end_us = self.now_us
         self.result.duration_s = self.now_us / 1e6
         rx = self.core.receiver.stats
         self.result.frames_rejected = {

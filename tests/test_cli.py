@@ -1,5 +1,5 @@
 """The command line: numbers and output paths refused with the option named, before anything
-runs; the one exit-code table.
+runs; ``sim``'s exit status and what its summary says was injected; the one exit-code table.
 
 Most cases call ``daemon.cli.main`` in-process (argparse errors come back as status 2 with the
 message on stderr); the few where the console script itself matters run it as a subprocess,
@@ -8,14 +8,18 @@ each a 2 s drive at most.
 
 from __future__ import annotations
 
+import json
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from daemon import simcli
 from daemon.cli import build_parser, main
 from daemon.exitcodes import ExitCode
+from daemon.simulation import STOP_IN_TIME, STOP_LATE, STOP_UNFINISHED, SimResult, StopRecord
 
 REPO = Path(__file__).resolve().parent.parent
 WHEELASSIST = Path(sys.executable).parent / "wheelassist"
@@ -167,6 +171,134 @@ def test_sim_summary_json_into_a_missing_directory_fails_at_once() -> None:
     says = "argument --summary-json: /nonexistent/dir/s.json: directory /nonexistent/dir does"
     assert f"{says} not exist" in done.stderr
     assert done.stdout == "", "refused before the run"
+
+
+# ------------------------------------------------------------------- sim: stops, status
+
+
+def _stop(t_detect_us: int, deadline_ms: float, t_standstill_us: int | None) -> StopRecord:
+    return StopRecord("JOYSTICK_STALE", t_detect_us, 1.0, deadline_ms, t_standstill_us)
+
+
+def test_a_stop_running_at_the_end_is_late_only_past_its_deadline() -> None:
+    running = _stop(1_000_000, 1200.0, None)
+    assert running.status(end_us=2_000_000) == STOP_UNFINISHED
+    assert running.status(end_us=2_200_000) == STOP_UNFINISHED  # at the deadline: not past
+    assert running.status(end_us=2_200_001) == STOP_LATE
+    assert _stop(1_000_000, 1200.0, 2_100_000).status(end_us=9_000_000) == STOP_IN_TIME
+    assert _stop(1_000_000, 1200.0, 2_300_000).status(end_us=9_000_000) == STOP_LATE
+
+
+def _result(**fields: object) -> SimResult:
+    result = SimResult(end_us=3_000_000)
+    for name, value in fields.items():
+        setattr(result, name, value)
+    return result
+
+
+def test_sim_exit_status_counts_crashes_violations_and_late_stops() -> None:
+    assert simcli.exit_status(_result()) == ExitCode.OK
+    unfinished = _result(stops=[_stop(2_500_000, 1200.0, None)])
+    assert unfinished.stops_late == 0 and unfinished.stops_unfinished == 1
+    assert simcli.exit_status(unfinished) == ExitCode.OK
+    late = _result(stops=[_stop(1_000_000, 1200.0, None)])
+    assert late.stops_late == 1 and late.stops_unfinished == 0
+    assert simcli.exit_status(late) == ExitCode.FAILURE
+    assert simcli.exit_status(_result(limit_violations=1)) == ExitCode.FAILURE
+    assert simcli.exit_status(_result(crashed=True)) == ExitCode.FAILURE
+
+
+def _sim_summary(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], *argv: str
+) -> tuple[int, dict[str, object], str]:
+    out = tmp_path / "summary.json"
+    status = main(["sim", "--quiet", "--summary-json", str(out), *argv])
+    err = capsys.readouterr().err
+    return status, json.loads(out.read_text(encoding="utf-8")), err
+
+
+def test_a_stop_cut_short_by_the_duration_is_unfinished_not_late(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Reproduction: the stop still running at the end counted as late (latency null).
+    status, s, _ = _sim_summary(
+        tmp_path, capsys, "--duration", "3.3", "--fault", "joystick-dropout@3"
+    )
+    stops = s["stops"]
+    assert isinstance(stops, list) and len(stops) == 1
+    assert stops[0]["status"] == STOP_UNFINISHED and stops[0]["latency_ms"] is None
+    assert (s["stops_late"], s["stops_unfinished"]) == (0, 1)
+    assert status == ExitCode.OK
+
+
+def test_sim_exits_1_on_a_late_stop(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Reproduction: a late stop left the status at 0. A deadline no stop can meet makes one.
+    import daemon.simulation
+
+    monkeypatch.setattr(daemon.simulation, "stop_deadline_s", lambda *a, **k: 0.05)
+    status, s, _ = _sim_summary(
+        tmp_path, capsys, "--duration", "5", "--fault", "joystick-dropout@2.5"
+    )
+    assert s["stops_late"] == 1, s["stops"]
+    assert status == ExitCode.FAILURE
+
+
+def test_a_crash_inside_the_run_is_one_line_status_1_and_the_summary_still_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import daemon.simulation
+
+    tick = daemon.simulation.Simulation._tick
+
+    def failing_tick(self: daemon.simulation.Simulation, t_us: int) -> None:
+        if t_us > 1_000_000:
+            raise RuntimeError("injected defect")
+        tick(self, t_us)
+
+    monkeypatch.setattr(daemon.simulation.Simulation, "_tick", failing_tick)
+    status, s, err = _sim_summary(tmp_path, capsys, "--duration", "2")
+    assert status == ExitCode.FAILURE
+    assert "wheelassist sim: crashed: RuntimeError: injected defect" in err
+    assert "Traceback" not in err
+    assert s["crashed"] is True
+    assert s["commands_sent"] == 100 and 1.0 < s["duration_s"] < 1.1  # type: ignore[operator]
+
+
+def test_sim_lists_as_injected_only_the_faults_it_reached(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Reproduction: tilt@50 in a 2 s drive was listed as injected.
+    status, s, _ = _sim_summary(
+        tmp_path, capsys, "--duration", "2", "--fault", "low-battery@1", "--fault", "tilt@50"
+    )
+    assert s["faults_injected"] == [{"name": "low-battery", "t_s": 1.0, "duration_s": 5.0}]
+    assert s["faults_not_reached"] == [{"name": "tilt", "t_s": 50.0, "duration_s": 4.0}]
+    assert status == ExitCode.OK
+
+
+def test_sim_summary_names_what_was_not_reached(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["sim", "--quiet", "--duration", "1", "--fault", "tilt@50"]) == ExitCode.OK
+    out = capsys.readouterr().out
+    assert "  faults injected     none" in out
+    assert "  not reached         tilt@50 (after the end)" in out
+
+
+def test_responder_crash_is_one_line_and_status_1(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import drivers.whill_sim.runner as runner
+
+    async def failing(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("injected defect")
+
+    monkeypatch.setattr(runner, "run_responder", failing)
+    argv = ["responder", "--interface", "virtual", "--channel", f"cli-{os.getpid()}"]
+    assert main([*argv, "--duration", "0.2", "--route", "none"]) == ExitCode.FAILURE
+    err = capsys.readouterr().err
+    assert "wheelassist responder: crashed: RuntimeError: injected defect" in err
+    assert "Traceback" not in err
 
 
 # ---------------------------------------------------------------------- exit-code table

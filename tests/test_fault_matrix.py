@@ -356,24 +356,24 @@ class Outcome:
 def run_case(name: str) -> Outcome:
     cfg = load_config()
     t_inject_us = round(INJECT_S * 1e6)
-    specs: list[dict[str, Any]]
     if name == "start-deflected":
         follower = RouteFollower(viviani_route())
         sim = Simulation(cfg, _StickHeldAtStart(follower, 3_000_000), keep_trace=True)
-        specs = [{"name": name, "t_s": 0.0}]
+        sim.result.faults_injected = [{"name": name, "t_s": 0.0}]
         t_inject_s, t_end_s = 0.0, 3.0
     elif name == "tick-fuzz":
         sim = route_simulation(cfg, keep_trace=True)
         sim.core.receiver = _NanOnce(sim.core.receiver, t_inject_us)  # type: ignore[assignment]
-        specs = [{"name": name, "t_s": INJECT_S}]
+        sim.result.faults_injected = [{"name": name, "t_s": INJECT_S}]
         t_inject_s = t_end_s = INJECT_S
     else:
-        hooks, specs = hooks_from_specs([name])
+        # The fault's start hook lists it under faults_injected when it fires.
+        hooks, sim_specs = hooks_from_specs([name])
         sim = route_simulation(cfg, hooks=hooks, keep_trace=True, duration_s=120.0)
+        sim.result.faults_scheduled = sim_specs
         spec = parse_spec(name)
         t_inject_s = spec.t_s
         t_end_s = spec.t_s + (spec.duration_s or 0.0)
-    sim.result.faults_injected = specs
     error = None
     try:
         result = sim.run()

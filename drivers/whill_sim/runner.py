@@ -14,8 +14,9 @@ node's current time, so a node built at ``t0_us = 0`` starts at 0 whenever the r
   the bus is closed under it; it then returns a ``ResponderSummary``.
 
 ``main`` is ``wheelassist responder``. Exit codes (``daemon.exitcodes.ExitCode``): 0 ended by
-duration or signal, 1 the bus failed during the run or the summary could not be written, 2
-usage or configuration error, 3 the bus could not be opened.
+duration or signal, 1 the bus failed during the run, the run crashed (one line, no traceback)
+or the summary could not be written, 2 usage or configuration error, 3 the bus could not be
+opened.
 """
 
 from __future__ import annotations
@@ -395,6 +396,9 @@ def main(args: argparse.Namespace) -> int:
         return ExitCode.BUS
     try:
         summary = asyncio.run(_serve(bus, node, duration_s, config))
+    except Exception as exc:  # a defect, not the user's: one line, no traceback
+        print(f"wheelassist responder: crashed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return ExitCode.FAILURE
     finally:
         bus.shutdown()
     document = summary.as_dict()
