@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -312,3 +313,16 @@ def test_exit_codes_are_one_table() -> None:
         ("BUS", 3),
     ]
     assert ExitCode.CONFIG is ExitCode.USAGE
+
+
+def test_the_readme_has_one_exit_code_table_naming_every_subcommand() -> None:
+    readme = (REPO / "README.md").read_text(encoding="utf-8")
+    _, found, rest = readme.partition("\n## Exit codes\n")
+    assert found, "README.md has an 'Exit codes' section"
+    lines = rest.split("\n## ", 1)[0].splitlines()
+    header = next(line for line in lines if line.startswith("| command |"))
+    assert header == "| command | " + " | ".join(str(int(c)) for c in ExitCode) + " |"
+    named = {m[1] for line in lines if (m := re.match(r"\| `([a-z-]+)`", line))}
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert isinstance(sub.choices, dict)
+    assert set(sub.choices) <= named, sorted(set(sub.choices) - named)
