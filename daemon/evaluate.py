@@ -668,7 +668,7 @@ def lift_note(v_ms: Sequence[float], base: Config) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
-    from daemon.cli import EXIT_FAILURE, EXIT_OK
+    from daemon.exitcodes import ExitCode
 
     if args.seeds < 1:
         raise ConfigError([f"--seeds: {args.seeds} (at least 1)"])
@@ -741,8 +741,8 @@ def main(args: argparse.Namespace) -> int:
             f"wheelassist evaluate: {len(broken)} drive(s) crashed, broke a limit or stopped late",
             file=sys.stderr,
         )
-        return EXIT_FAILURE
-    return EXIT_OK
+        return ExitCode.FAILURE
+    return ExitCode.OK
 
 
 __all__ = [

@@ -171,17 +171,13 @@ from daemon.core import (
     LogKind,
     TickFrames,
 )
+from daemon.exitcodes import ExitCode
 from daemon.faults import LATCHING
 from daemon.replay_read import Damage, LogSource, base_suffix, plan_files
 from daemon.settings import Config
 from daemon.tick import REJECT_WINDOW_US, Mode, Settings
 from drivers.codec import Codec, Decoded, Transmitter
 from drivers.e2e import COUNTER_MODULO
-
-EXIT_OK = 0
-EXIT_FAILURE = 1
-EXIT_CONFIG = 2
-EXIT_BUS = 3
 
 OWN_MESSAGES = ("WheelCommand", "AssistStatus", "AssistState", "LogEvent")
 DIRECTION_PEEK_FRAMES = 10_000
@@ -1485,34 +1481,34 @@ def main(args: argparse.Namespace) -> int:
     path = Path(args.log)
     if not path.exists():
         print(f"wheelassist replay: {path}: no such file or directory", file=sys.stderr)
-        return EXIT_CONFIG
+        return ExitCode.CONFIG
     if args.play:
         if args.compare or args.out:
             print(
                 "wheelassist replay: --play sends the log; not with --compare/--out",
                 file=sys.stderr,
             )
-            return EXIT_CONFIG
+            return ExitCode.CONFIG
         from drivers.bus import BusOpenError
 
         try:
             played = play_log(path, cfg, interface=args.interface, channel=args.channel)
         except BusOpenError as exc:
             print(f"wheelassist replay: {exc}", file=sys.stderr)
-            return EXIT_BUS
+            return ExitCode.BUS
         except (ValueError, NotImplementedError) as exc:
             print(f"wheelassist replay: {exc}", file=sys.stderr)
-            return EXIT_CONFIG
+            return ExitCode.CONFIG
         except can.CanError as exc:
             print(f"wheelassist replay: sending failed: {exc}", file=sys.stderr)
-            return EXIT_FAILURE
+            return ExitCode.FAILURE
         print(f"played {played.sent} frames of {path}")
         for problem in played.problems:
             print(f"  {problem}")
         if played.problems:
             print("not played in full: the log is damaged (see above)")
-            return EXIT_FAILURE
-        return EXIT_OK
+            return ExitCode.FAILURE
+        return ExitCode.OK
     if args.interface is not None or args.channel is not None:
         print("wheelassist replay: --interface/--channel apply only with --play", file=sys.stderr)
     try:
@@ -1525,16 +1521,16 @@ def main(args: argparse.Namespace) -> int:
         )
     except (ValueError, NotImplementedError) as exc:  # unknown format, no MF4 support
         print(f"wheelassist replay: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
+        return ExitCode.CONFIG
     except OSError as exc:
         print(f"wheelassist replay: {exc}", file=sys.stderr)
-        return EXIT_CONFIG
+        return ExitCode.CONFIG
     print(result.summary())
     if args.out:
         out = Path(args.out)
         print(f"  wrote           {out / 'replayed.blf'}, {out / 'commands.csv'}")
     if not args.compare:
-        return EXIT_OK
+        return ExitCode.OK
     return _verdict(result)
 
 
@@ -1542,12 +1538,12 @@ def _verdict(result: ReplayResult) -> int:
     """``--compare``'s exit status and last lines (module docstring: Verdict)."""
     if result.first_difference is not None:
         print(result.first_difference.describe())
-        return EXIT_FAILURE
+        return ExitCode.FAILURE
     failures = result.failures()
     for why in failures:
         print(f"not verified: {why}")
     if failures:
-        return EXIT_FAILURE
+        return ExitCode.FAILURE
     share = (
         f"{result.ticks_compared} of {result.ticks_verifiable} verifiable ticks "
         f"({100 * result.compared_share:.1f} %)"
@@ -1561,7 +1557,7 @@ def _verdict(result: ReplayResult) -> int:
     gaps = len(result.recording_gaps)
     also = f" ({gaps} recording gap(s) not judged, see above)" if gaps else ""
     print(f"identical: {result.frames_compared} frames compared, {share}{partial}{also}")
-    return EXIT_OK
+    return ExitCode.OK
 
 
 __all__ = [
