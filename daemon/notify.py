@@ -5,12 +5,20 @@ newline-separated ``KEY=VALUE`` pairs (sd_notify(3)); an address starting with `
 abstract namespace. Notification failures are reported to the caller, never raised: losing a
 ``STATUS=`` line must not take the chair's controller down (a missing ``WATCHDOG=1`` is what
 gets a stalled daemon killed, by design).
+
+Only the control loop may feed the watchdog: a ping from any other thread (a writer thread, a
+helper) would keep a stalled loop alive, so ``WATCHDOG=1`` is sent only from the thread that
+created the Notifier (the service's loop thread) and refused, counted in
+``foreign_watchdog``, from any other. The reload child gets no ``$NOTIFY_SOCKET`` at all
+(``daemon.reloader.child_env``), and the unit's ``NotifyAccess=main`` makes systemd ignore
+any process but the daemon's main one.
 """
 
 from __future__ import annotations
 
 import os
 import socket
+import threading
 
 
 class Notifier:
@@ -22,6 +30,8 @@ class Notifier:
         self._sock: socket.socket | None = None
         self.failures = 0
         self.sent = 0
+        self.foreign_watchdog = 0
+        self._owner_thread = threading.get_ident()
         if self._address:
             try:
                 self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
@@ -36,6 +46,9 @@ class Notifier:
 
     def send(self, **fields: str) -> bool:
         """Send one datagram, e.g. ``send(READY="1", STATUS="driving")``; False if it failed."""
+        if "WATCHDOG" in fields and threading.get_ident() != self._owner_thread:
+            self.foreign_watchdog += 1
+            return False
         if self._sock is None:
             return False
         payload = "\n".join(f"{key}={value}" for key, value in fields.items()).encode()
