@@ -173,6 +173,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # ``run``: SIGINT/SIGTERM/SIGHUP are handled from here on (daemon.startup explains).
+    from daemon import startup
+
+    if startup.is_run_command(sys.argv[1:] if argv is None else argv):
+        return startup.guarded(lambda: _main(argv))
+    return _main(argv)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as stop:  # argparse: --help or --version (0), a usage error (2)

@@ -7,11 +7,11 @@ abstract namespace. Notification failures are reported to the caller, never rais
 gets a stalled daemon killed, by design).
 
 Only the control loop may feed the watchdog: a ping from any other thread (a writer thread, a
-helper) would keep a stalled loop alive, so ``WATCHDOG=1`` is sent only from the thread that
-created the Notifier (the service's loop thread) and refused, counted in
-``foreign_watchdog``, from any other. The reload child gets no ``$NOTIFY_SOCKET`` at all
-(``daemon.reloader.child_env``), and the unit's ``NotifyAccess=main`` makes systemd ignore
-any process but the daemon's main one.
+helper) would keep a stalled loop alive. ``WATCHDOG=1`` is sent only from the thread that
+created the Notifier or, once it has called ``claim_watchdog``, the service's loop thread;
+from any other it is refused and counted in ``foreign_watchdog``. The reload child gets no
+``$NOTIFY_SOCKET`` at all (``daemon.reloader.child_env``), and the unit's ``NotifyAccess=main``
+makes systemd ignore any process but the daemon's main one.
 """
 
 from __future__ import annotations
@@ -39,6 +39,11 @@ class Notifier:
             except OSError:
                 self._sock = None
                 self.failures += 1
+
+    def claim_watchdog(self) -> None:
+        """From now on only the calling thread (the service's loop, as it starts) may send
+        ``WATCHDOG=1``."""
+        self._owner_thread = threading.get_ident()
 
     @property
     def enabled(self) -> bool:

@@ -20,6 +20,15 @@ One event loop, three jobs:
   ``timing.watchdog_late_ms``, readable ``STATUS=`` lines), signals (SIGTERM/SIGINT: a
   controlled stop, ``Enable = 0``, exit 0; SIGHUP: reload n and the profile), bus loss
   (stop commanding, report, reopen with backoff, resume only through the neutral-stick rule).
+
+Nothing on the loop may block, since a loop that stands still for 100 ms lets the chair brake
+and stops feeding the watchdog: log records only go into a bounded queue
+(``daemon.logsetup``); a reload reads and validates the config in a child process with its own
+memory and CPU limits and a deadline (``daemon.reloader``), one at a time, later requests
+coalesced into one more, and the result is applied at a tick boundary; the recorder is built
+off the loop (``daemon.deferred``) and given a bounded time to close. Signals are handled by
+``daemon.startup.SignalGate`` from the first line of ``wheelassist run`` to its last, so a
+second SIGTERM during the cleanup is logged, not fatal.
 """
 
 from __future__ import annotations
@@ -27,14 +36,17 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import inspect
 import logging
-import signal
+import os
+import threading
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import can
 
-from daemon.config import ConfigError
+from daemon import startup
 from daemon.core import (
     NOT_SENT_SEND_FAILED,
     START_FRESH,
@@ -42,8 +54,9 @@ from daemon.core import (
     LogKind,
     fault_names,
 )
-from daemon.logsetup import RateLimitedLog, configure
+from daemon.logsetup import RateLimitedLog, configure, flush_logs
 from daemon.notify import Notifier, watchdog_interval_us
+from daemon.reloader import ReloadResult, load_in_child
 from daemon.scheduler import Ticker, monotonic_us
 from daemon.settings import Config, load_config
 from drivers.bus import (
@@ -62,6 +75,15 @@ EXIT_OK = 0
 EXIT_CONFIG = 2
 EXIT_BUS = 3
 REOPEN_BACKOFF_S = (0.2, 0.5, 1.0, 2.0, 5.0)
+RELOAD_TIMEOUT_S = 3.0
+"""A reload's child gets this long (wall clock) to answer; it is killed after it."""
+RELOAD_PROBLEMS_LOGGED = 20
+RECORDER_CLOSE_TIMEOUT_S = 2.0
+RECORDER_START_WAIT_S = 1.0
+"""How long start-up waits for the recorder (so that the recording has the start); past it
+the service drives without recording until the recorder is up."""
+LOG_FLUSH_TIMEOUT_S = 1.0
+_CLOSE_GRACE_S = 1.0
 
 
 class Recorder:
@@ -70,8 +92,43 @@ class Recorder:
     def record(self, msg: can.Message) -> None:  # pragma: no cover - interface
         raise NotImplementedError
 
-    def close(self) -> None:  # pragma: no cover - interface
+    def close(self, timeout_s: float | None = None) -> None:  # pragma: no cover - interface
+        """Finish the recording within about ``timeout_s``."""
         raise NotImplementedError
+
+
+def close_recorder_within(recorder: Recorder, timeout_s: float) -> bool:
+    """``recorder.close(timeout_s)`` (``close()`` for a recorder that takes no timeout) in a
+    daemon thread, waited for ``timeout_s`` and a grace: a writer asleep in the kernel cannot
+    hold the caller. True if it returned in that time."""
+
+    thread = threading.Thread(
+        target=close_recorder,
+        args=(recorder, timeout_s),
+        name="wheelassist-recorder-close",
+        daemon=True,
+    )
+    thread.start()
+    thread.join(timeout_s + _CLOSE_GRACE_S)
+    return not thread.is_alive()
+
+
+def close_recorder(recorder: Recorder, timeout_s: float) -> None:
+    """``recorder.close(timeout_s=...)``, or ``close()`` if it takes no timeout; never raises."""
+    try:
+        if "timeout_s" in _parameters(recorder.close):
+            recorder.close(timeout_s=timeout_s)
+        else:
+            recorder.close()
+    except Exception:
+        log.exception("the recorder failed while closing")
+
+
+def _parameters(fn: Callable[..., object]) -> set[str]:
+    try:
+        return set(inspect.signature(fn).parameters)
+    except (TypeError, ValueError):
+        return set()
 
 
 @dataclass(slots=True)
@@ -82,6 +139,8 @@ class ServiceStats:
     bus_errors: int = 0
     reopens: int = 0
     reloads: int = 0
+    reload_requests: int = 0  # SIGHUPs (coalesced: at most one reload runs, one more waits)
+    reloads_refused: int = 0
     max_late_us: int = 0  # worst ``TickTiming.behind_us``: a stall shows in full, skips or not
     missed_ticks: int = 0  # ticks that started more than half a period late
     skipped_ticks: int = 0  # deadlines skipped because the loop fell behind by whole periods
@@ -128,6 +187,11 @@ class Service:
         self._last_status = ""
         self._last_status_us = 0
         self._faultlog = RateLimitedLog(log, cfg.monitor.fault_log_interval_s)
+        self._reload_wanted = asyncio.Event()
+        self.reload_timeout_s = RELOAD_TIMEOUT_S
+        self.reloader_argv: Sequence[str] | None = None
+        """The reload child's command line (None: ``python -m daemon.reloader``); for tests."""
+        self.recorder_closed_in_time = True
 
     # ----------------------------------------------------------------------- bus handling
 
@@ -335,79 +399,151 @@ class Service:
     # -------------------------------------------------------------------------- signals
 
     def request_shutdown(self) -> None:
-        if not self._shutdown.is_set():
-            log.info("stop requested: controlled stop, then brake and hold")
-            self.notifier.stopping("stopping: controlled stop")
-            self._shutdown.set()
+        """SIGTERM/SIGINT: a controlled stop, then brake and hold. A repeat is only logged."""
+        if self._shutdown.is_set():
+            self._faultlog.log(
+                logging.WARNING,
+                "stop:again",
+                "stop requested again: the controlled stop is already under way",
+            )
+            return
+        log.info("stop requested: controlled stop, then brake and hold")
+        self.notifier.stopping("stopping: controlled stop")
+        self._shutdown.set()
 
     def reload(self) -> None:
-        """SIGHUP: re-read the config; only n and the profile change live."""
-        try:
-            new = load_config(self.config_path, self.overrides)
-        except ConfigError as err:
-            for p in err.problems:
+        """SIGHUP: ask for a reload of n and the profile; nothing is read here.
+
+        ``_reload_worker`` reads and validates the config in a child process; a request while
+        one runs is coalesced into one more reload after it.
+        """
+        self.stats.reload_requests += 1
+        if not self._shutdown.is_set():
+            self._reload_wanted.set()
+
+    # -------------------------------------------------------------------------- reloads
+
+    async def _reload_worker(self) -> None:
+        """One reload at a time, off the loop; its result applied between two ticks."""
+        while True:
+            await self._reload_wanted.wait()
+            self._reload_wanted.clear()
+            if self._shutdown.is_set():
+                continue
+            result = await load_in_child(
+                self.config_path,
+                self.overrides,
+                timeout_s=self.reload_timeout_s,
+                argv=self.reloader_argv,
+            )
+            if not self._shutdown.is_set():
+                self._apply_reload(result)
+
+    def _apply_reload(self, result: ReloadResult) -> None:
+        """A validated config's n and profile to the core (at its next tick, through the
+        envelope's limits); anything else that changed is named and ignored."""
+        if not result.ok:
+            self.stats.reloads_refused += 1
+            problems = result.problems
+            for p in problems[:RELOAD_PROBLEMS_LOGGED]:
                 log.error("reload refused: %s", p)
+            if len(problems) > RELOAD_PROBLEMS_LOGGED:
+                log.error("reload refused: ... %d more", len(problems) - RELOAD_PROBLEMS_LOGGED)
             return
-        old = self.cfg
-        others = [
-            name
-            for name in ("vehicle", "limits", "estimator", "timing", "monitor", "bus", "recording")
-            if getattr(new, name) != getattr(old, name)
-        ]
-        if new.controller.config != old.controller.config or new.controller.preset != (
-            old.controller.preset
-        ):
-            others.append("controller (other than n)")
-        p_old = old.controller.params
-        p_new = new.controller.params
-        if p_new.__class__(**{**_asdict(p_new), "n": p_old.n}) != p_old:
-            others.append("controller paper parameters")
+        new: Config = result.config
+        others = _restart_only_changes(self.cfg, new)
         if others:
             log.warning("reload: %s changed; these need a restart and were ignored", others)
-        self.core.request_reload(n=p_new.n, profile=new.profiles.active)
+        n = new.controller.params.n
+        self.core.request_reload(n=n, profile=new.profiles.active)
         self.stats.reloads += 1
         log.info(
             "reload: n=%g, profile %d (applied through the envelope's limits)",
-            p_new.n,
+            n,
             new.profiles.active,
         )
 
     # ------------------------------------------------------------------------------ run
 
     async def run(self) -> int:
+        """The service until a stop; returns the exit status. Signals go through the
+        process's ``SignalGate`` (``wheelassist run`` installs it first thing); called
+        otherwise, ``run`` installs one for its own duration if it can (main thread)."""
+        gate = startup.current_gate()
+        own_gate = gate is None
+        if gate is None:
+            gate = startup.SignalGate()
+            if gate.install():
+                gate.defer()
+            else:
+                gate = None
+        try:
+            return await self._run(gate)
+        finally:
+            if own_gate and gate is not None:
+                gate.restore()
+
+    async def _run(self, gate: startup.SignalGate | None) -> int:
         try:
             self._open()
         except BusOpenError as exc:
             log.error("cannot open the bus: %s", exc)
+            if gate is not None:
+                gate.detach()
             return EXIT_BUS
-        loop = asyncio.get_running_loop()
-        installed: list[signal.Signals] = []
-        for sig, handler in (
-            (signal.SIGTERM, self.request_shutdown),
-            (signal.SIGINT, self.request_shutdown),
-            (signal.SIGHUP, self.reload),
-        ):
-            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-                loop.add_signal_handler(sig, handler)
-                installed.append(sig)
+        self.notifier.claim_watchdog()  # only this thread, the loop's, feeds the watchdog
+        if gate is not None:
+            early = gate.attach(asyncio.get_running_loop(), self._on_stop_signal, self.reload)
+            if early is not None:
+                log.warning("stop requested during start-up (%s)", startup.signal_name(early))
+                self.request_shutdown()
         arb, data = self.core.log_event(LogKind.DAEMON_START, START_FRESH, 0.0)
         self._stamp_floor_us = self.clock_us()
         self._record(arb, data, self._stamp_floor_us, rx=False)
         self.notifier.status("starting: waiting for the chair's frames")
-        supervisor = asyncio.create_task(self._bus_supervisor(), name="bus-supervisor")
+        tasks = (
+            asyncio.create_task(self._bus_supervisor(), name="bus-supervisor"),
+            asyncio.create_task(self._reload_worker(), name="reloader"),
+        )
         try:
             await self._ticker()
         finally:
-            self._stopped.set()
-            supervisor.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await supervisor
-            for sig in installed:
-                loop.remove_signal_handler(sig)
-            await self._close_bus()
-            if self.recorder is not None:
-                self.recorder.close()
-            self.notifier.close()
+            if gate is not None:
+                gate.detach()  # from here on a signal is counted, never fatal
+            await self._cleanup(tasks)
+            if gate is not None and gate.ignored_total:
+                names = sorted({startup.signal_name(s) for s in gate.ignored})
+                log.warning(
+                    "%d signals (%s) during shutdown ignored: the stop was already under way",
+                    gate.ignored_total,
+                    ", ".join(names),
+                )
+            self._log_stopped()
+        return EXIT_OK
+
+    def _on_stop_signal(self, signum: int) -> None:
+        self.request_shutdown()
+
+    async def _cleanup(self, tasks: Sequence[asyncio.Task[None]]) -> None:
+        """Every step in turn, each bounded, none skipped because another failed."""
+        self._stopped.set()
+        for task in tasks:
+            task.cancel()
+        for task in tasks:
+            await _step("stopping a task", _cancelled(task))
+        await _step("closing the bus", self._close_bus())
+        if self.recorder is not None:
+            self.recorder_closed_in_time = close_recorder_within(
+                self.recorder, RECORDER_CLOSE_TIMEOUT_S
+            )
+            if not self.recorder_closed_in_time:
+                log.error(
+                    "the recorder did not close within %.1f s: its last file may be unfinished",
+                    RECORDER_CLOSE_TIMEOUT_S + _CLOSE_GRACE_S,
+                )
+        self.notifier.close()
+
+    def _log_stopped(self) -> None:
         log.info(
             "stopped: %d ticks (%d late, %d skipped, worst %.1f ms behind), %d commands sent, "
             "%d failed, rejected %s",
@@ -419,7 +555,36 @@ class Service:
             self.stats.commands_failed,
             {str(k): v for k, v in self.core.receiver.stats.rejected.items() if v},
         )
-        return EXIT_OK
+
+
+async def _cancelled(task: asyncio.Task[None]) -> None:
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
+
+
+async def _step(what: str, work: Awaitable[None]) -> None:
+    try:
+        await work
+    except Exception:
+        log.exception("shutdown: %s failed; going on", what)
+
+
+def _restart_only_changes(old: Config, new: Config) -> list[str]:
+    """What differs between ``old`` and ``new`` other than n and the profile."""
+    others = [
+        name
+        for name in ("vehicle", "limits", "estimator", "timing", "monitor", "bus", "recording")
+        if getattr(new, name) != getattr(old, name)
+    ]
+    if new.controller.config != old.controller.config or new.controller.preset != (
+        old.controller.preset
+    ):
+        others.append("controller (other than n)")
+    p_old = old.controller.params
+    p_new = new.controller.params
+    if p_new.__class__(**{**_asdict(p_new), "n": p_old.n}) != p_old:
+        others.append("controller paper parameters")
+    return others
 
 
 def _asdict(obj: Any) -> dict[str, Any]:
@@ -428,19 +593,57 @@ def _asdict(obj: Any) -> dict[str, Any]:
     return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
 
 
-def main(args: argparse.Namespace) -> int:
-    configure()
-    cfg = load_config(args.config, args.overrides)
-    recorder: Recorder | None = None
-    if cfg.recording.enabled:
-        from daemon.blackbox import BlackBoxRecorder
+# ------------------------------------------------------------------------- the process
 
-        try:
-            recorder = BlackBoxRecorder(cfg.recording)
-        except OSError as exc:
-            # No recording is a degraded service, not a reason to leave the chair uncontrolled.
-            log.error("recording disabled: %s", exc)
-    service = Service(
-        cfg, config_path=args.config, overrides=tuple(args.overrides), recorder=recorder
-    )
-    return asyncio.run(service.run())
+
+def main(args: argparse.Namespace) -> int:
+    """``wheelassist run``. A SIGINT/SIGTERM before the loop runs (``StopDuringStartup``,
+    raised by the gate ``daemon.cli`` installed) ends it with status 0, the recording that
+    was started finished."""
+    gate = startup.current_gate()
+    configure()
+    recorder: Recorder | None = None
+    try:
+        cfg = load_config(args.config, args.overrides)
+        if cfg.recording.enabled:
+            recorder = _start_recorder(cfg)
+        service = Service(
+            cfg, config_path=args.config, overrides=tuple(args.overrides), recorder=recorder
+        )
+        if gate is not None:
+            gate.defer()
+    except startup.StopDuringStartup as stop:
+        log.warning("stop requested during start-up (%s): exiting", stop)
+        closed = recorder is None or close_recorder_within(recorder, RECORDER_CLOSE_TIMEOUT_S)
+        return _exit_status(EXIT_OK, closed)
+    rc = asyncio.run(service.run())
+    return _exit_status(rc, service.recorder_closed_in_time)
+
+
+def _start_recorder(cfg: Config) -> Recorder | None:
+    """The black box, built off this thread; waited for a bounded time only."""
+    from daemon.blackbox import BlackBoxRecorder
+    from daemon.deferred import DeferredRecorder
+
+    recorder = DeferredRecorder(lambda: BlackBoxRecorder(cfg.recording))
+    recorder.start()
+    if not recorder.wait_ready(RECORDER_START_WAIT_S):
+        log.error(
+            "recording: the recorder is not up after %.1f s (recording directory %s "
+            "unreachable?); driving without recording until it is",
+            RECORDER_START_WAIT_S,
+            cfg.recording.directory,
+        )
+    elif recorder.failed is not None:
+        return None  # logged by the recorder; no recording is a degraded service
+    return recorder
+
+
+def _exit_status(rc: int, recorder_closed: bool) -> int:
+    """Flush the log within a bound; if it or the recorder is stuck (a stalled stderr, a
+    writer asleep in the kernel), leave without the interpreter's exit, which would wait on
+    them."""
+    flushed = flush_logs(LOG_FLUSH_TIMEOUT_S)
+    if not (flushed and recorder_closed):
+        os._exit(rc)
+    return rc

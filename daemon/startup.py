@@ -1,0 +1,212 @@
+"""Signals of ``wheelassist run`` from its first line to its last: :class:`SignalGate`.
+
+The gate is installed by ``daemon.cli.main`` before anything else of ``run`` is imported, and
+never removed: a process that can still be stopped half-way through its cleanup is one that
+leaves an unfinished black-box file (a second SIGTERM used to kill the daemon while it closed
+the bus and the recorder). What a signal does depends on the phase:
+
+- STARTING (imports, config, recorder, service construction): SIGINT/SIGTERM raise
+  :class:`StopDuringStartup` in the main thread, which interrupts whatever start-up was doing
+  (a config read from a FIFO, a wait for the recorder); the caller finishes what was started
+  and exits 0 with a message. SIGHUP is queued: the config being loaded may predate it.
+- DEFERRED (``asyncio.run`` starting, the bus opening): every signal is only noted, so that
+  nothing is raised inside asyncio's own machinery.
+- RUNNING (the service's loop attached): SIGINT/SIGTERM call the service's stop, SIGHUP its
+  reload, each through ``loop.call_soon_threadsafe`` (the handler runs between two bytecodes
+  of whatever the loop thread was doing, so it touches nothing else). What was noted in the
+  earlier phases is handed over when the loop attaches.
+- STOPPING (after the loop, cleanup until exit): signals are counted and ignored; the service
+  logs them. Once ``wheelassist run`` is done they are blocked (``seal``): the interpreter's
+  own exit gives them their default action back, and a SIGTERM then would still kill it.
+
+Not covered: a signal before ``daemon.cli.main`` runs (the interpreter's own start-up, ``site``
+with the install's path hooks, the import of ``daemon.cli``: about 0.1 s on the development
+machine, twice that under load) still has Python's default disposition: SIGINT raises
+KeyboardInterrupt out of whatever is being imported, SIGTERM and SIGHUP end the process. No
+code of ours runs before that point, and nothing has been started.
+
+This module is imported on the path of every ``wheelassist run`` before anything heavy: it
+must import only the standard library's light modules. The gate is process-wide state by
+nature (signal dispositions are), hence the one module-level instance.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import enum
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from types import FrameType
+from typing import Any
+
+HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class StopDuringStartup(BaseException):
+    """SIGINT/SIGTERM arrived before the control loop ran. A BaseException, like
+    KeyboardInterrupt, so that no ``except Exception`` of the start-up path swallows it."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal_name(signum))
+        self.signum = signum
+
+
+class Phase(enum.Enum):
+    STARTING = "starting"
+    DEFERRED = "deferred"
+    RUNNING = "running"
+    STOPPING = "stopping"
+
+
+def signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+StopCallback = Callable[[int], None]
+HupCallback = Callable[[], None]
+
+
+class SignalGate:
+    """Python-level handlers for INT/TERM/HUP whose effect follows the process's phase."""
+
+    def __init__(self) -> None:
+        self.phase = Phase.STARTING
+        self.stop_signal: int | None = None
+        """The first SIGINT/SIGTERM seen (None: no stop asked for)."""
+        self.hups_pending = 0
+        self.ignored: list[int] = []
+        """Signals that arrived while STOPPING (kept to the first 100)."""
+        self.ignored_total = 0
+        self._previous: dict[int, Any] = {}
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._on_stop: StopCallback | None = None
+        self._on_hup: HupCallback | None = None
+
+    # --------------------------------------------------------------------- installing
+
+    def install(self) -> bool:
+        """Take over INT/TERM/HUP; False (nothing changed) outside the main thread."""
+        try:
+            for sig in HANDLED:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        except ValueError:  # not the main thread: signals cannot be handled here
+            self.restore()
+            return False
+        return True
+
+    @property
+    def installed(self) -> bool:
+        return bool(self._previous) and all(signal.getsignal(s) == self._handle for s in HANDLED)
+
+    def restore(self) -> None:
+        """Give the signals back their earlier handlers (for callers other than ``run``)."""
+        previous, self._previous = self._previous, {}
+        for sig, handler in previous.items():
+            with contextlib.suppress(ValueError, TypeError):
+                signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+
+    # ------------------------------------------------------------------------ phases
+
+    def defer(self) -> None:
+        """From now on signals are only noted (asyncio is about to start)."""
+        if self.phase is Phase.STARTING:
+            self.phase = Phase.DEFERRED
+
+    def attach(
+        self, loop: asyncio.AbstractEventLoop, on_stop: StopCallback, on_hup: HupCallback
+    ) -> int | None:
+        """The loop runs: hand signals to it. Returns the stop signal noted before (the
+        caller stops at once), and schedules one reload if SIGHUPs were queued."""
+        self._loop, self._on_stop, self._on_hup = loop, on_stop, on_hup
+        self.phase = Phase.RUNNING
+        if self.hups_pending:
+            self.hups_pending = 0
+            loop.call_soon(on_hup)
+        return self.stop_signal
+
+    def detach(self) -> None:
+        """The loop is done: from now on signals are counted and ignored."""
+        self.phase = Phase.STOPPING
+        self._loop = self._on_stop = self._on_hup = None
+
+    # ----------------------------------------------------------------------- handler
+
+    def seal(self) -> None:
+        """The very end of the process: INT/TERM/HUP blocked from here on, so that the
+        interpreter's exit (which gives the signals their default action back before it is
+        done) cannot be cut short; a signal still pending dies with the process."""
+        self.detach()
+        with contextlib.suppress(ValueError, OSError):
+            signal.pthread_sigmask(signal.SIG_BLOCK, HANDLED)
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        phase = self.phase
+        if phase is Phase.STOPPING:
+            self.ignored_total += 1
+            if len(self.ignored) < 100:
+                self.ignored.append(signum)
+            return
+        if signum == signal.SIGHUP:
+            if phase is Phase.RUNNING and self._on_hup is not None:
+                self._call(self._on_hup)
+            else:
+                self.hups_pending += 1
+            return
+        if self.stop_signal is None:
+            self.stop_signal = signum
+        if phase is Phase.STARTING:
+            self.phase = Phase.STOPPING  # the cleanup that follows is not interrupted again
+            raise StopDuringStartup(signum)
+        on_stop = self._on_stop
+        if phase is Phase.RUNNING and on_stop is not None:
+            self._call(lambda: on_stop(signum))
+
+    def _call(self, fn: Callable[[], None]) -> None:
+        loop = self._loop
+        if loop is not None:
+            with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+                loop.call_soon_threadsafe(fn)
+
+
+_gate: SignalGate | None = None
+
+
+def current_gate() -> SignalGate | None:
+    """The gate ``install_gate`` put in place, if its handlers are still the ones in force."""
+    return _gate if _gate is not None and _gate.installed else None
+
+
+def install_gate() -> SignalGate:
+    """A fresh gate in the STARTING phase, installed (the process's one gate from now on)."""
+    global _gate
+    gate = SignalGate()
+    if gate.install():
+        _gate = gate
+    return gate
+
+
+def is_run_command(argv: Sequence[str]) -> bool:
+    return len(argv) > 0 and argv[0] == "run"
+
+
+def guarded(fn: Callable[[], int]) -> int:
+    """Run ``wheelassist run``'s ``fn`` under a fresh gate: a stop before the loop ran ends
+    it with status 0 and a message, never a traceback."""
+    gate = install_gate()
+    try:
+        return fn()
+    except StopDuringStartup as stop:
+        with contextlib.suppress(OSError, ValueError):
+            print(
+                f"wheelassist: stop requested during start-up ({stop}): exiting",
+                file=sys.stderr,
+                flush=True,
+            )
+        return 0
+    finally:
+        gate.seal()

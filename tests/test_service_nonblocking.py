@@ -1,0 +1,688 @@
+"""The control loop keeps its ticks whatever the rest of the process is doing.
+
+Each scenario runs the real service on a python-can ``virtual`` channel and listens on the
+chair's side of it: the virtual bus stamps every frame with the wall clock at ``send``, so
+the gaps between WheelCommands are the daemon's own, whenever the listener reads them. The
+motor controller brakes after 100 ms without a command; a gap is judged against
+``MAX_GAP_S``, well inside that and far above what a loaded machine gives a loop that does not
+block (the disturbances below stalled the old loop for 0.3 s to many seconds).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Awaitable, Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import can
+import pytest
+
+from daemon.notify import Notifier
+from daemon.service import Service
+from daemon.settings import DEFAULT_CONFIG_PATH, load_config
+from drivers.codec import Codec
+
+MAX_GAP_S = 0.08
+WHEEL_COMMAND = Codec.from_dbc().arbitration_id("WheelCommand")
+BASE = ("bus.interface=virtual", "recording.enabled=false")
+
+
+class CommandTimes:
+    """Send times of the daemon's WheelCommands, read on the chair's side in a thread."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self._bus = bus
+        self.times_s: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self._bus.recv(0.05)
+            if msg is not None and msg.arbitration_id == WHEEL_COMMAND:
+                self.times_s.append(msg.timestamp)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(5.0)
+
+    def max_gap_s(self, start_s: float, end_s: float) -> float:
+        """The longest silence from the last command before ``start_s`` to the first after
+        ``end_s`` (a stall that began with the window is measured in full)."""
+        before = [t for t in self.times_s if t < start_s]
+        after = [t for t in self.times_s if t > end_s]
+        ts = [t for t in self.times_s if start_s <= t <= end_s]
+        ts = before[-1:] + ts + after[:1]
+        assert len(ts) > 10, "the daemon sent commands in the window"
+        return max(b - a for a, b in itertools.pairwise(ts))
+
+
+def _service(
+    config_path: str | None = None, overrides: tuple[str, ...] = BASE, **kw: Any
+) -> tuple[Service, can.BusABC, can.BusABC]:
+    ch = f"nb-{uuid.uuid4().hex[:8]}"
+    daemon_bus = can.Bus(interface="virtual", channel=ch)
+    chair_bus = can.Bus(interface="virtual", channel=ch)
+    cfg = load_config(None, BASE)
+    service = Service(
+        cfg,
+        config_path=config_path,
+        overrides=overrides,
+        bus=daemon_bus,
+        notifier=Notifier(""),
+        **kw,
+    )
+    return service, daemon_bus, chair_bus
+
+
+def _run_during(
+    service: Service,
+    chair_bus: can.BusABC,
+    disturbance: Callable[[], Awaitable[None]],
+) -> tuple[int, CommandTimes, float, float]:
+    """Run the service, wait for 30 ticks, run ``disturbance`` (timing its window on the
+    wall clock, as the bus stamps), then stop. Returns rc, the command times, the window."""
+    times = CommandTimes(chair_bus)
+    window: list[float] = []
+
+    async def scenario() -> int:
+        async def drive() -> None:
+            while service.stats.ticks < 30:
+                await asyncio.sleep(0.01)
+            window.append(time.time())
+            try:
+                await disturbance()
+            finally:
+                window.append(time.time())
+                service.request_shutdown()
+
+        task = asyncio.create_task(drive())
+        rc = await asyncio.wait_for(service.run(), timeout=60.0)
+        await task
+        return rc
+
+    try:
+        rc = asyncio.run(scenario())
+    finally:
+        times.stop()
+    return rc, times, window[0], window[1]
+
+
+def _big_config(path: Path, megabytes: float) -> Path:
+    """The shipped config, padded with comment lines to ``megabytes``: slow to parse."""
+    text = DEFAULT_CONFIG_PATH.read_text(encoding="utf-8")
+    line = "# " + "padding " * 12 + "\n"
+    path.write_text(text + line * int(megabytes * 1e6 / len(line)), encoding="utf-8")
+    return path
+
+
+def test_the_loop_keeps_its_ticks_while_a_large_config_is_reloaded(tmp_path: Path) -> None:
+    """A 1.5 MB config takes about a second to parse: the old loop parsed it itself and
+    stalled for that long (740 ms per MB measured). Now a child process parses it and the
+    result is applied at a tick boundary: n goes to the new value."""
+    big = _big_config(tmp_path / "big.yaml", 1.5)
+    service, daemon_bus, chair_bus = _service(str(big), (*BASE, "controller.n=3"))
+    service.reload_timeout_s = 30.0  # the child may be slow on a loaded machine: not judged
+
+    async def reload_once() -> None:
+        service.reload()
+        while service.stats.reloads == 0:
+            await asyncio.sleep(0.02)
+        await asyncio.sleep(0.1)
+
+    try:
+        rc, times, t0, t1 = _run_during(service, chair_bus, reload_once)
+    finally:
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    assert rc == 0
+    assert times.max_gap_s(t0, t1) < MAX_GAP_S
+    assert service.stats.reloads == 1 and service.core.state.n == 3.0
+
+
+def test_the_loop_keeps_its_ticks_through_a_sighup_storm() -> None:
+    """100 SIGHUPs a second for 3 s (real signals, to this process): each used to read and
+    validate the config on the loop (the old loop fell 285 ms behind); now they are coalesced
+    into one reload at a time, in a child process."""
+    service, daemon_bus, chair_bus = _service(str(DEFAULT_CONFIG_PATH))
+
+    async def storm() -> None:
+        done = threading.Event()
+
+        def send() -> None:
+            for _ in range(300):
+                os.kill(os.getpid(), signal.SIGHUP)
+                time.sleep(0.01)
+            done.set()
+
+        threading.Thread(target=send, daemon=True).start()
+        while not done.is_set():
+            await asyncio.sleep(0.02)
+        while service.stats.reloads == 0:
+            await asyncio.sleep(0.02)
+
+    try:
+        rc, times, t0, t1 = _run_during(service, chair_bus, storm)
+    finally:
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    assert rc == 0
+    assert times.max_gap_s(t0, t1) < MAX_GAP_S
+    assert service.stats.reloads >= 1 and service.stats.reloads_refused == 0
+
+
+def test_the_loop_keeps_its_ticks_while_the_recorder_cannot_start(tmp_path: Path) -> None:
+    """The recording's file system hangs (the opener blocks, as a mkdir on a frozen disk
+    did): the service starts and drives all the same; once the disk answers, recording
+    starts, and at the stop the file is finished."""
+    from daemon.blackbox import BlackBoxRecorder, open_exclusive, read_recording
+    from daemon.deferred import DeferredRecorder
+
+    disk = threading.Event()
+    opened: list[Path] = []
+
+    def hung_opener(path: Path) -> io.RawIOBase:
+        disk.wait()
+        opened.append(path)
+        return open_exclusive(path)
+
+    rec_cfg = load_config(None, [*BASE[:1], f"recording.directory={tmp_path}"]).recording
+    recorder = DeferredRecorder(lambda: BlackBoxRecorder(rec_cfg, opener=hung_opener))
+    recorder.start()
+    service, daemon_bus, chair_bus = _service(recorder=recorder)
+
+    async def hang_then_thaw() -> None:
+        await asyncio.sleep(1.5)
+        assert not recorder.up and recorder.dropped_not_ready > 0
+        disk.set()
+        while not recorder.up:
+            await asyncio.sleep(0.02)
+        await asyncio.sleep(0.5)
+
+    try:
+        rc, times, t0, t1 = _run_during(service, chair_bus, hang_then_thaw)
+    finally:
+        disk.set()
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    assert rc == 0
+    assert times.max_gap_s(t0, t1) < MAX_GAP_S
+    assert len(opened) == 1
+    contents = read_recording(opened[0])
+    assert contents.complete
+    assert any(m.arbitration_id == WHEEL_COMMAND for m in contents.frames)
+
+
+def test_a_recorder_that_never_comes_up_does_not_hold_the_stop() -> None:
+    never = threading.Event()
+
+    def hung_factory() -> Any:
+        never.wait()
+        raise OSError("never")
+
+    from daemon.deferred import DeferredRecorder
+
+    recorder = DeferredRecorder(hung_factory)
+    recorder.start()
+    service, daemon_bus, chair_bus = _service(recorder=recorder)
+
+    async def short() -> None:
+        await asyncio.sleep(0.3)
+
+    t_stop: list[float] = []
+    try:
+        rc, _times, _t0, t1 = _run_during(service, chair_bus, short)
+        t_stop.append(time.time() - t1)
+    finally:
+        never.set()
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    assert rc == 0 and t_stop[0] < 10.0
+
+
+# ----------------------------------------------------------------------------- reloads
+
+
+def _reload_once(service: Service, chair_bus: can.BusABC) -> None:
+    async def once() -> None:
+        service.reload()
+        while service.stats.reloads + service.stats.reloads_refused == 0:
+            await asyncio.sleep(0.02)
+
+    rc, _times, _t0, _t1 = _run_during(service, chair_bus, once)
+    assert rc == 0
+
+
+def test_a_reload_that_does_not_answer_in_time_is_refused_timeout(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    service, daemon_bus, chair_bus = _service(str(DEFAULT_CONFIG_PATH))
+    service.reloader_argv = [sys.executable, "-c", "import time; time.sleep(30)"]
+    service.reload_timeout_s = 0.3
+    try:
+        with caplog.at_level("INFO"):
+            _reload_once(service, chair_bus)
+    finally:
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    refused = [r.getMessage() for r in caplog.records if "reload refused" in r.getMessage()]
+    assert refused and refused[0].startswith("reload refused: timeout"), refused
+    assert service.stats.reloads == 0 and service.core.state.n == 2.0
+
+
+@pytest.mark.parametrize(
+    ("script", "expected"),
+    [
+        ("import os; os.abort()", "reload refused: the reloader died of SIGABRT"),
+        ("import sys; sys.exit(3)", "reload refused: the reloader failed (exit status 3)"),
+        ("import sys; sys.stdout.write('junk')", "reload refused: unreadable answer"),
+        (
+            "import sys; from daemon.reloader import child_main;"
+            " sys.exit(child_main(['--memory-mb', '24']))",
+            "reload refused: the reloader ran out of memory (limit 24 MiB)",
+        ),
+    ],
+)
+def test_a_failing_reloader_is_a_clear_refusal_never_a_traceback(
+    caplog: pytest.LogCaptureFixture, script: str, expected: str
+) -> None:
+    service, daemon_bus, chair_bus = _service(str(DEFAULT_CONFIG_PATH))
+    service.reloader_argv = [sys.executable, "-c", script]
+    try:
+        with caplog.at_level("INFO"):
+            _reload_once(service, chair_bus)
+    finally:
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    messages = [r.getMessage() for r in caplog.records]
+    assert any(m.startswith(expected) for m in messages), messages
+    assert not any(r.exc_info for r in caplog.records)
+    assert service.stats.reloads_refused == 1
+
+
+def test_a_config_with_problems_is_refused_with_each_problem(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("controller:\n  n: 99\n  nope: 1\n", encoding="utf-8")
+    service, daemon_bus, chair_bus = _service(str(bad))
+    try:
+        with caplog.at_level("INFO"):
+            _reload_once(service, chair_bus)
+    finally:
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    refused = [r.getMessage() for r in caplog.records if "reload refused" in r.getMessage()]
+    assert any("controller.n" in m for m in refused), refused
+    assert any("nope" in m for m in refused), refused
+    assert service.core.state.n == 2.0
+
+
+def test_the_reload_child_gets_no_notify_socket(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Only the control loop feeds the watchdog: the child cannot even reach systemd."""
+    from daemon.reloader import child_env
+
+    monkeypatch.setenv("NOTIFY_SOCKET", "/run/systemd/notify")
+    monkeypatch.setenv("WATCHDOG_USEC", "500000")
+    env = child_env()
+    assert "NOTIFY_SOCKET" not in env and "WATCHDOG_USEC" not in env
+
+
+# --------------------------------------------------------------- start-up, in-process
+
+
+@pytest.fixture
+def signals_restored() -> Iterator[None]:
+    """``wheelassist run`` keeps its handlers to the end and then blocks the signals: give
+    this process its own back (and the root logger its handlers)."""
+    import logging
+
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
+    yield
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, saved)
+    for s, h in saved.items():
+        signal.signal(s, h)
+    root.handlers[:] = handlers
+    root.setLevel(level)
+
+
+def _recording_in(directory: Path) -> list[str]:
+    return ["--set", f"recording.directory={directory}"]
+
+
+def _sigint_when(ready: Callable[[], bool], timeout_s: float = 20.0) -> threading.Thread:
+    def watch() -> None:
+        deadline = time.monotonic() + timeout_s
+        while not ready() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_sigint_while_the_recorder_hangs_at_start_up_exits_zero(
+    monkeypatch: pytest.MonkeyPatch,
+    signals_restored: None,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+) -> None:
+    """The recording directory hangs (the recorder's constructor blocks): SIGINT ends the
+    start-up with status 0 and a message; it was a KeyboardInterrupt (status 1) before."""
+    import daemon.blackbox
+    from daemon import cli
+
+    entered = threading.Event()
+    thaw = threading.Event()
+
+    class HungRecorder:
+        def __init__(self, *a: Any, **kw: Any) -> None:
+            entered.set()
+            thaw.wait(30.0)
+            raise OSError("thawed too late")
+
+    monkeypatch.setattr(daemon.blackbox, "BlackBoxRecorder", HungRecorder)
+    watcher = _sigint_when(entered.is_set)
+    try:
+        rc = cli.main(
+            ["run", "--set", "bus.interface=virtual", "--set", f"recording.directory={tmp_path}"]
+        )
+    finally:
+        thaw.set()
+        watcher.join(5.0)
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "stop requested during start-up (SIGINT)" in err
+    assert "Traceback" not in err
+
+
+def test_sigint_after_the_recorder_started_finishes_its_file(
+    monkeypatch: pytest.MonkeyPatch,
+    signals_restored: None,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+) -> None:
+    """SIGINT once the black box has opened its file but before the loop runs (here: while
+    the service is being built): status 0, a message, and a finished, readable file."""
+    import daemon.service
+    from daemon import cli
+    from daemon.blackbox import read_recording, recording_files
+
+    building = threading.Event()
+    real_service = daemon.service.Service
+
+    def slow_service(*a: Any, **kw: Any) -> Service:
+        building.set()
+        time.sleep(30.0)  # interrupted by the SIGINT
+        return real_service(*a, **kw)
+
+    monkeypatch.setattr(daemon.service, "Service", slow_service)
+    watcher = _sigint_when(building.is_set)
+    try:
+        rc = cli.main(
+            ["run", "--set", "bus.interface=virtual", "--set", f"recording.directory={tmp_path}"]
+        )
+    finally:
+        watcher.join(5.0)
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "stop requested during start-up (SIGINT)" in err and "Traceback" not in err
+    files = recording_files(tmp_path)
+    assert len(files) == 1
+    assert read_recording(files[0]).complete
+
+
+# ------------------------------------------------------------- the process boundary
+
+WHEELASSIST = str(Path(sys.executable).with_name("wheelassist"))
+F_SETPIPE_SZ = 1031  # fcntl.F_SETPIPE_SZ (Linux), not named in Python 3.11's fcntl
+
+
+class NotifyListener:
+    """A stand-in for systemd's notify socket: (monotonic time, datagram) as they come."""
+
+    def __init__(self, path: Path) -> None:
+        import socket
+
+        self.path = str(path)
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._sock.bind(self.path)
+        self._sock.settimeout(0.1)
+        self.got: list[tuple[float, bytes]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self._sock.recv(4096)
+            except OSError:
+                continue
+            self.got.append((time.monotonic(), data))
+
+    def wait_for(self, payload: bytes, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(payload in d for _t, d in self.got):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def pings(self) -> list[float]:
+        return [t for t, d in self.got if d == b"WATCHDOG=1"]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5.0)
+        self._sock.close()
+
+
+def _env(notify: NotifyListener, **extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k not in ("WATCHDOG_PID", "INVOCATION_ID")}
+    env.update(NOTIFY_SOCKET=notify.path, **extra)
+    return env
+
+
+def _read_all(fd: int, into: list[bytes]) -> threading.Thread:
+    def run() -> None:
+        while chunk := os.read(fd, 65536):
+            into.append(chunk)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread
+
+
+def _full_pipe() -> tuple[int, int]:
+    """A pipe of one page, filled up: the next write to it blocks until someone reads."""
+    import fcntl
+
+    r, w = os.pipe()
+    fcntl.fcntl(w, F_SETPIPE_SZ, 4096)
+    os.set_blocking(w, False)
+    with pytest.raises(BlockingIOError):
+        while True:
+            os.write(w, b"journald is not reading\n")
+    os.set_blocking(w, True)
+    return r, w
+
+
+def test_the_loop_keeps_its_ticks_while_stderr_is_a_full_pipe(tmp_path: Path) -> None:
+    """``wheelassist run`` with stderr a full pipe nobody reads, and a SIGHUP storm making log
+    lines: the watchdog pings (sent by the tick itself, at every tick here) never pause for
+    long. The old daemon blocked in its first log line before its first ping. Once the pipe
+    is read again, every line comes out, the final ``stopped:`` line included."""
+    notify = NotifyListener(tmp_path / "notify")
+    r, w = _full_pipe()
+    args = [WHEELASSIST, "run", *(f"--set={o}" for o in BASE), "--set=timing.watchdog_late_ms=5000"]
+    proc = subprocess.Popen(
+        args,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=w,
+        env=_env(notify, WATCHDOG_USEC="20000"),
+    )
+    os.close(w)
+    out: list[bytes] = []
+    try:
+        pinging = notify.wait_for(b"WATCHDOG=1", 30.0)
+        t0 = time.monotonic()
+        for _ in range(200 if pinging else 0):
+            proc.send_signal(signal.SIGHUP)
+            time.sleep(0.01)
+        t1 = time.monotonic()
+        time.sleep(0.3)
+    finally:
+        reader = _read_all(r, out)  # journald reads again
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(30.0)
+        reader.join(10.0)
+        os.close(r)
+        notify.close()
+    text = b"".join(out).decode(errors="replace")
+    assert pinging, "no watchdog ping at all: the loop blocked on stderr"
+    pings = [t for t in notify.pings() if t0 <= t <= t1]
+    assert len(pings) > 20
+    assert max(b - a for a, b in itertools.pairwise(pings)) < MAX_GAP_S
+    assert rc == 0, text
+    assert "reload: n=2" in text and "stopped:" in text and "Traceback" not in text
+
+
+def _wait_until_reading(fifo: Path, proc: subprocess.Popen[bytes], timeout_s: float) -> int:
+    """Open ``fifo`` for writing as soon as ``proc`` has it open for reading: from then on
+    the daemon is blocked in its config read, until we write."""
+    import errno
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            return os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+        except OSError as exc:
+            if exc.errno != errno.ENXIO:
+                raise
+            time.sleep(0.01)
+    raise AssertionError("the daemon never opened its config")
+
+
+def _catches_sigterm(pid: int) -> bool:
+    with open(f"/proc/{pid}/status", encoding="ascii") as status:
+        for line in status:
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) & (1 << (signal.SIGTERM - 1)))
+    return False
+
+
+def _run_args(tmp_path: Path, *extra: str) -> list[str]:
+    return [
+        WHEELASSIST,
+        "run",
+        "--set=bus.interface=virtual",
+        f"--set=recording.directory={tmp_path / 'rec'}",
+        *extra,
+    ]
+
+
+@pytest.mark.parametrize("point", ["as soon as it handles signals", "in the config read"])
+def test_sigterm_or_sigint_during_start_up_exits_zero_with_a_message(
+    tmp_path: Path, point: str
+) -> None:
+    """A stop during start-up, at two points: just after ``daemon.cli`` took over the signals
+    (SIGINT, amid the imports; it was a KeyboardInterrupt traceback) and while the config is
+    being read (SIGTERM; it killed the process)."""
+    fifo = tmp_path / "config.yaml"
+    os.mkfifo(fifo)
+    proc = subprocess.Popen(
+        _run_args(tmp_path, f"--config={fifo}"),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    writer = None
+    try:
+        if point == "in the config read":
+            writer = _wait_until_reading(fifo, proc, 30.0)
+            proc.send_signal(signal.SIGTERM)
+            expected = "stop requested during start-up (SIGTERM)"
+        else:
+            deadline = time.monotonic() + 30.0
+            while proc.poll() is None and time.monotonic() < deadline:
+                if _catches_sigterm(proc.pid):
+                    break
+                time.sleep(0.001)
+            proc.send_signal(signal.SIGINT)
+            expected = "stop requested during start-up (SIGINT)"
+        _out, err_b = proc.communicate(timeout=30.0)
+    finally:
+        if writer is not None:
+            os.close(writer)
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    err = err_b.decode(errors="replace")
+    assert proc.returncode == 0, err
+    assert expected in err and "Traceback" not in err, err
+
+
+def test_early_sighup_and_a_second_sigterm_in_the_cleanup_are_not_fatal(tmp_path: Path) -> None:
+    """SIGHUP while the config is still being read (the old daemon died of it), then, once
+    running, SIGTERM and more SIGTERMs every 10 ms until the process is gone (the old
+    daemon removed its handlers before closing the bus and the recorder: rc -15). Exit 0,
+    the final line printed, the black-box file finished."""
+    from daemon.blackbox import read_recording, recording_files
+
+    fifo = tmp_path / "config.yaml"
+    os.mkfifo(fifo)
+    notify = NotifyListener(tmp_path / "notify")
+    proc = subprocess.Popen(
+        _run_args(tmp_path, f"--config={fifo}"),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=_env(notify),
+    )
+    assert proc.stderr is not None
+    err_chunks: list[bytes] = []
+    reader = _read_all(proc.stderr.fileno(), err_chunks)
+    try:
+        writer = _wait_until_reading(fifo, proc, 30.0)
+        proc.send_signal(signal.SIGHUP)
+        time.sleep(0.3)
+        survived_hup = proc.poll() is None
+        with os.fdopen(writer, "w", encoding="utf-8") as f:
+            f.write(DEFAULT_CONFIG_PATH.read_text(encoding="utf-8"))
+        running = survived_hup and notify.wait_for(b"STATUS=starting", 30.0)
+        deadline = time.monotonic() + 30.0
+        while proc.poll() is None and time.monotonic() < deadline:
+            proc.send_signal(signal.SIGTERM)
+            time.sleep(0.01)
+        rc = proc.wait(10.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        reader.join(10.0)
+        notify.close()
+    err = b"".join(err_chunks).decode(errors="replace")
+    assert survived_hup, err
+    assert running, err
+    assert rc == 0, err
+    assert "stopped:" in err and "Traceback" not in err, err
+    assert "during shutdown ignored" in err or "stop requested again" in err, err
+    files = recording_files(tmp_path / "rec")
+    assert files and all(read_recording(f).complete for f in files)
