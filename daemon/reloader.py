@@ -59,10 +59,17 @@ class ReloadResult:
 def _set_limits(memory_mb: int, cpu_s: int) -> None:
     import resource
 
+    def lower(which: int, soft: int, hard: int) -> None:
+        """Never above a hard limit the daemon was started with (that would be refused)."""
+        _cur, cur_hard = resource.getrlimit(which)
+        if cur_hard != resource.RLIM_INFINITY:
+            soft, hard = min(soft, cur_hard), min(hard, cur_hard)
+        resource.setrlimit(which, (soft, hard))
+
     as_bytes = memory_mb * 1024 * 1024
-    resource.setrlimit(resource.RLIMIT_AS, (as_bytes, as_bytes))
-    resource.setrlimit(resource.RLIMIT_CPU, (cpu_s, cpu_s + 1))
-    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    lower(resource.RLIMIT_AS, as_bytes, as_bytes)
+    lower(resource.RLIMIT_CPU, cpu_s, cpu_s + 1)
+    lower(resource.RLIMIT_CORE, 0, 0)
 
 
 def _load(path: str | None, overrides: Sequence[str], memory_mb: int) -> tuple[str, Any]:
@@ -92,7 +99,12 @@ def child_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--memory-mb", type=int, default=MEMORY_LIMIT_MB)
     parser.add_argument("--cpu-s", type=int, default=CPU_LIMIT_S)
     args = parser.parse_args(argv)
-    _set_limits(args.memory_mb, args.cpu_s)
+    try:
+        _set_limits(args.memory_mb, args.cpu_s)
+    except (ValueError, OSError) as exc:  # limits above the hard ones: load nothing unbounded
+        result: tuple[str, Any] = ("refused", [f"the reloader cannot limit itself ({exc})"])
+        sys.stdout.buffer.write(pickle.dumps(result))
+        return 0
     try:
         result = _load(args.config, args.overrides, args.memory_mb)
         payload = pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)

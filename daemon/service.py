@@ -42,7 +42,7 @@ import os
 import threading
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
@@ -68,6 +68,9 @@ from drivers.bus import (
     FrameSender,
     open_bus,
 )
+
+if TYPE_CHECKING:
+    from daemon.deferred import DeferredRecorder
 
 log = logging.getLogger("wheelassist")
 
@@ -189,6 +192,7 @@ class Service:
         self._faultlog = RateLimitedLog(log, cfg.monitor.fault_log_interval_s)
         self._reload_wanted = asyncio.Event()
         self.reload_timeout_s = RELOAD_TIMEOUT_S
+        self.reload_running = False
         self.reloader_argv: Sequence[str] | None = None
         """The reload child's command line (None: ``python -m daemon.reloader``); for tests."""
         self.recorder_closed_in_time = True
@@ -430,12 +434,18 @@ class Service:
             self._reload_wanted.clear()
             if self._shutdown.is_set():
                 continue
-            result = await load_in_child(
-                self.config_path,
-                self.overrides,
-                timeout_s=self.reload_timeout_s,
-                argv=self.reloader_argv,
-            )
+            self.reload_running = True
+            try:
+                result = await load_in_child(
+                    self.config_path,
+                    self.overrides,
+                    timeout_s=self.reload_timeout_s,
+                    argv=self.reloader_argv,
+                )
+            except Exception as exc:  # the worker must survive for the next SIGHUP
+                result = ReloadResult(problems=(f"internal error ({type(exc).__name__}: {exc})",))
+            finally:
+                self.reload_running = False
             if not self._shutdown.is_set():
                 self._apply_reload(result)
 
@@ -603,10 +613,14 @@ def main(args: argparse.Namespace) -> int:
     gate = startup.current_gate()
     configure()
     recorder: Recorder | None = None
+    deferred: DeferredRecorder | None = None
     try:
         cfg = load_config(args.config, args.overrides)
         if cfg.recording.enabled:
-            recorder = _start_recorder(cfg)
+            # Assigned before it starts: a stop that interrupts the start still finds it.
+            deferred = _black_box(cfg)
+            deferred.start()
+            recorder = _when_up(deferred, cfg)
         service = Service(
             cfg, config_path=args.config, overrides=tuple(args.overrides), recorder=recorder
         )
@@ -614,29 +628,38 @@ def main(args: argparse.Namespace) -> int:
             gate.defer()
     except startup.StopDuringStartup as stop:
         log.warning("stop requested during start-up (%s): exiting", stop)
-        closed = recorder is None or close_recorder_within(recorder, RECORDER_CLOSE_TIMEOUT_S)
+        closed = True
+        if deferred is not None:
+            # A recorder still starting gets its bounded time to come up, so that the file
+            # it opens is finished rather than cut off at exit.
+            deferred.wait_ready(RECORDER_START_WAIT_S)
+            closed = close_recorder_within(deferred, RECORDER_CLOSE_TIMEOUT_S)
         return _exit_status(EXIT_OK, closed)
     rc = asyncio.run(service.run())
     return _exit_status(rc, service.recorder_closed_in_time)
 
 
-def _start_recorder(cfg: Config) -> Recorder | None:
-    """The black box, built off this thread; waited for a bounded time only."""
+def _black_box(cfg: Config) -> DeferredRecorder:
+    """The black box, to be built off this thread (``start``)."""
     from daemon.blackbox import BlackBoxRecorder
     from daemon.deferred import DeferredRecorder
 
-    recorder = DeferredRecorder(lambda: BlackBoxRecorder(cfg.recording))
-    recorder.start()
-    if not recorder.wait_ready(RECORDER_START_WAIT_S):
+    return DeferredRecorder(lambda: BlackBoxRecorder(cfg.recording))
+
+
+def _when_up(deferred: DeferredRecorder, cfg: Config) -> Recorder | None:
+    """``deferred`` once up, or after a bounded wait; None if it failed (no recording is a
+    degraded service, not a reason to leave the chair uncontrolled)."""
+    if not deferred.wait_ready(RECORDER_START_WAIT_S):
         log.error(
             "recording: the recorder is not up after %.1f s (recording directory %s "
             "unreachable?); driving without recording until it is",
             RECORDER_START_WAIT_S,
             cfg.recording.directory,
         )
-    elif recorder.failed is not None:
-        return None  # logged by the recorder; no recording is a degraded service
-    return recorder
+    elif deferred.failed is not None:
+        return None  # logged by the recorder
+    return deferred
 
 
 def _exit_status(rc: int, recorder_closed: bool) -> int:

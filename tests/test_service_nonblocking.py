@@ -686,3 +686,86 @@ def test_early_sighup_and_a_second_sigterm_in_the_cleanup_are_not_fatal(tmp_path
     assert "during shutdown ignored" in err or "stop requested again" in err, err
     files = recording_files(tmp_path / "rec")
     assert files and all(read_recording(f).complete for f in files)
+
+
+def test_sigint_while_a_slow_recorder_starts_still_finishes_its_file(
+    monkeypatch: pytest.MonkeyPatch,
+    signals_restored: None,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+) -> None:
+    """The recorder takes a while to come up (a slow disk) and SIGINT comes meanwhile: the
+    stop waits for it a bounded time, then finishes its file: status 0, a readable file."""
+    import daemon.blackbox
+    from daemon import cli
+    from daemon.blackbox import read_recording, recording_files
+
+    entered = threading.Event()
+    real_recorder = daemon.blackbox.BlackBoxRecorder
+
+    class SlowRecorder(real_recorder):  # type: ignore[misc,valid-type]
+        def __init__(self, *a: Any, **kw: Any) -> None:
+            entered.set()
+            time.sleep(0.4)
+            super().__init__(*a, **kw)
+
+    monkeypatch.setattr(daemon.blackbox, "BlackBoxRecorder", SlowRecorder)
+    watcher = _sigint_when(entered.is_set)
+    try:
+        rc = cli.main(["run", "--set", "bus.interface=virtual", *_recording_in(tmp_path)])
+    finally:
+        watcher.join(5.0)
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "stop requested during start-up (SIGINT)" in err and "Traceback" not in err
+    files = recording_files(tmp_path)
+    assert len(files) == 1 and read_recording(files[0]).complete, err
+
+
+def test_reload_requests_while_one_runs_are_coalesced_into_one_more() -> None:
+    """A SIGHUP, and nine more while its reload runs: they become a single one after it."""
+    service, daemon_bus, chair_bus = _service(str(DEFAULT_CONFIG_PATH))
+    service.reloader_argv = [
+        sys.executable,
+        "-c",
+        "import sys, time; time.sleep(0.5); from daemon.reloader import child_main;"
+        " sys.exit(child_main(['--set=bus.interface=virtual', '--set=recording.enabled=false']))",
+    ]
+
+    async def ten_at_once() -> None:
+        service.reload()
+        while not service.reload_running:
+            await asyncio.sleep(0.01)
+        for _ in range(9):
+            service.reload()
+        while service.stats.reloads < 2:
+            await asyncio.sleep(0.02)
+        await asyncio.sleep(1.5)  # time enough for a third, if there were one
+
+    try:
+        rc, _times, _t0, _t1 = _run_during(service, chair_bus, ten_at_once)
+    finally:
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    assert rc == 0
+    assert service.stats.reload_requests == 10
+    assert service.stats.reloads == 2 and service.stats.reloads_refused == 0
+
+
+def test_a_config_with_thousands_of_problems_logs_a_bounded_number(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Every problem is named, up to a bound: 2,000 unknown keys do not make 2,000 log lines
+    (a recursive anchor once made 297,305)."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("controller:\n" + "".join(f"  k{i}: 1\n" for i in range(2000)), "utf-8")
+    service, daemon_bus, chair_bus = _service(str(bad))
+    try:
+        with caplog.at_level("INFO"):
+            _reload_once(service, chair_bus)
+    finally:
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    refused = [r.getMessage() for r in caplog.records if "reload refused" in r.getMessage()]
+    assert 2 <= len(refused) <= 25, len(refused)
+    assert "k0" in refused[0] and "more" in refused[-1], refused[-3:]
