@@ -3,18 +3,23 @@
 Reading and validating a config costs about 20 ms for the shipped file and seconds for a
 large or hostile one (a 1 MB file stalled the control loop 740 ms; a recursive anchor, 2.8 s).
 None of that may happen on the loop, and a thread would not do either: the parse holds the
-GIL. So the service (``load_in_child``) starts this module as a child that
+GIL. So the service (:class:`Reloader`) keeps one child ready ("warm"), started ahead of the
+SIGHUP because starting Python and importing the config code takes about half a second here
+(more in a slow guest), which a reload should not wait for. The child
 
-1. sets its own limits first: address space ``MEMORY_LIMIT_MB``, CPU ``--cpu-s`` seconds
-   (SIGXCPU past it), no core file;
-2. loads with ``daemon.settings.load_config(path, overrides)``, exactly as at start-up;
+1. sets its own limits first: a lower priority (nice 5), address space ``--memory-mb``, no
+   core file; then imports the config code and waits for one request on stdin (JSON:
+   ``config``, ``overrides``, ``cpu_s``), or for EOF (the daemon gone) to exit;
+2. limits its CPU to ``cpu_s`` more seconds (SIGXCPU past it) and loads with
+   ``daemon.settings.load_config(config, overrides)``, exactly as at start-up;
 3. writes one pickle to stdout: ``("ok", Config)`` or ``("refused", [problem, ...])``, and
    exits 0. A problem it can name (a ConfigError's, a memory limit, a recursion) is a refusal,
    never a traceback.
 
-The parent kills it at a wall-clock deadline and reads at most ``MAX_OUTPUT_BYTES``; its
-stderr goes to /dev/null; it gets no ``$NOTIFY_SOCKET`` (only the control loop speaks to
-systemd). The pickle is read back with an unpickler that builds only this package's classes.
+The parent kills it at a wall-clock deadline from the request and reads at most
+``MAX_OUTPUT_BYTES``; its stderr goes to /dev/null; it gets no ``$NOTIFY_SOCKET`` (only the
+control loop speaks to systemd). The pickle is read back with an unpickler that builds only
+this package's classes. Each child serves one request; the next is started after it.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import argparse
 import asyncio
 import contextlib
 import io
+import json
 import os
 import pickle
 import signal
@@ -34,7 +40,10 @@ from typing import Any
 
 MEMORY_LIMIT_MB = 256
 CPU_LIMIT_S = 3
+"""CPU seconds a request may use in the child (its import before the request not counted)."""
+CHILD_NICE = 5
 MAX_OUTPUT_BYTES = 1 << 20
+MAX_REQUEST_BYTES = 1 << 16
 MAX_PROBLEMS = 50
 """The child reports at most this many problems (a hostile file can have hundreds of
 thousands); the last one says how many more there were."""
@@ -56,20 +65,43 @@ class ReloadResult:
 # ------------------------------------------------------------------------------- child
 
 
-def _set_limits(memory_mb: int, cpu_s: int) -> None:
+def _lower(which: int, soft: int, hard: int) -> None:
+    """Never above a hard limit the daemon was started with (raising it would be refused)."""
     import resource
 
-    def lower(which: int, soft: int, hard: int) -> None:
-        """Never above a hard limit the daemon was started with (that would be refused)."""
-        _cur, cur_hard = resource.getrlimit(which)
-        if cur_hard != resource.RLIM_INFINITY:
-            soft, hard = min(soft, cur_hard), min(hard, cur_hard)
-        resource.setrlimit(which, (soft, hard))
+    _cur, cur_hard = resource.getrlimit(which)
+    if cur_hard != resource.RLIM_INFINITY:
+        soft, hard = min(soft, cur_hard), min(hard, cur_hard)
+    resource.setrlimit(which, (soft, hard))
+
+
+def _limit_memory(memory_mb: int) -> None:
+    import resource
 
     as_bytes = memory_mb * 1024 * 1024
-    lower(resource.RLIMIT_AS, as_bytes, as_bytes)
-    lower(resource.RLIMIT_CPU, cpu_s, cpu_s + 1)
-    lower(resource.RLIMIT_CORE, 0, 0)
+    _lower(resource.RLIMIT_AS, as_bytes, as_bytes)
+    _lower(resource.RLIMIT_CORE, 0, 0)
+
+
+def _limit_cpu(more_s: int) -> None:
+    """``more_s`` CPU seconds from now (RLIMIT_CPU counts the process's whole CPU time)."""
+    import math
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    soft = math.ceil(usage.ru_utime + usage.ru_stime) + max(1, more_s)
+    _lower(resource.RLIMIT_CPU, soft, soft + 1)
+
+
+def _warm_up(memory_mb: int) -> str | None:
+    """Import what loading needs; the problem if it cannot be."""
+    try:
+        import daemon.settings  # noqa: F401 - imported now, so that a request finds it loaded
+    except MemoryError:
+        return f"the reloader ran out of memory (limit {memory_mb} MiB)"
+    except Exception as exc:
+        return f"the reloader cannot load the config code ({type(exc).__name__}: {exc})"
+    return None
 
 
 def _load(path: str | None, overrides: Sequence[str], memory_mb: int) -> tuple[str, Any]:
@@ -81,7 +113,7 @@ def _load(path: str | None, overrides: Sequence[str], memory_mb: int) -> tuple[s
     except ConfigError as err:
         problems = list(err.problems)
     except MemoryError:
-        problems = [f"loading needed more than the reloader's {memory_mb} MiB memory limit"]
+        problems = [f"the reloader ran out of memory (limit {memory_mb} MiB)"]
     except RecursionError:
         problems = ["the config nests too deeply to be loaded"]
     except Exception as exc:  # the parent reports it; a child traceback would go nowhere
@@ -92,27 +124,60 @@ def _load(path: str | None, overrides: Sequence[str], memory_mb: int) -> tuple[s
     return "refused", problems
 
 
-def child_main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m daemon.reloader")
-    parser.add_argument("--config", default=None)
-    parser.add_argument("--set", dest="overrides", action="append", default=[])
-    parser.add_argument("--memory-mb", type=int, default=MEMORY_LIMIT_MB)
-    parser.add_argument("--cpu-s", type=int, default=CPU_LIMIT_S)
-    args = parser.parse_args(argv)
+def _request() -> tuple[str | None, list[str], int] | None:
+    """The one request on stdin; None at EOF (the daemon has gone) or if malformed."""
+    raw = sys.stdin.buffer.read(MAX_REQUEST_BYTES)
+    if not raw:
+        return None
     try:
-        _set_limits(args.memory_mb, args.cpu_s)
-    except (ValueError, OSError) as exc:  # limits above the hard ones: load nothing unbounded
-        result: tuple[str, Any] = ("refused", [f"the reloader cannot limit itself ({exc})"])
-        sys.stdout.buffer.write(pickle.dumps(result))
-        return 0
+        req = json.loads(raw)
+        path = req["config"]
+        overrides = [str(o) for o in req["overrides"]]
+        cpu_s = int(req["cpu_s"])
+    except (ValueError, KeyError, TypeError):
+        return None
+    return (None if path is None else str(path)), overrides, cpu_s
+
+
+def _answer(result: tuple[str, Any]) -> None:
     try:
-        result = _load(args.config, args.overrides, args.memory_mb)
         payload = pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)
-    except MemoryError:
-        problem = f"the reloader ran out of memory (limit {args.memory_mb} MiB)"
-        payload = pickle.dumps(("refused", [problem]))
+    except Exception as exc:  # MemoryError included
+        payload = pickle.dumps(("refused", [f"the answer could not be encoded ({exc!r})"]))
     sys.stdout.buffer.write(payload)
     sys.stdout.buffer.flush()
+    # EOF now: the parent reads to EOF, and the interpreter's exit takes 100 ms and more.
+    sys.stdout.close()
+
+
+def child_main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m daemon.reloader")
+    parser.add_argument("--memory-mb", type=int, default=MEMORY_LIMIT_MB)
+    args = parser.parse_args(argv)
+    with contextlib.suppress(OSError):
+        os.nice(CHILD_NICE)  # the control loop comes first for the CPU
+    try:
+        _limit_memory(args.memory_mb)
+        problem = _warm_up(args.memory_mb)
+    except (ValueError, OSError) as exc:
+        problem = f"the reloader cannot limit itself ({exc})"
+    try:
+        request = _request()
+    except MemoryError:
+        request = (None, [], CPU_LIMIT_S)
+        problem = problem or f"the reloader ran out of memory (limit {args.memory_mb} MiB)"
+    if request is None:
+        return 0
+    path, overrides, cpu_s = request
+    if problem is not None:
+        _answer(("refused", [problem]))
+        return 0
+    try:
+        _limit_cpu(cpu_s)
+    except (ValueError, OSError) as exc:  # load nothing unbounded
+        _answer(("refused", [f"the reloader cannot limit itself ({exc})"]))
+        return 0
+    _answer(_load(path, overrides, args.memory_mb))
     return 0
 
 
@@ -142,14 +207,9 @@ def decode(payload: bytes) -> ReloadResult:
     return ReloadResult(problems=("unreadable answer from the reloader",))
 
 
-def child_argv(path: str | None, overrides: Sequence[str], cpu_s: int) -> list[str]:
+def child_argv() -> list[str]:
     # -P: the working directory is not put on sys.path (a stray daemon/ there is not run).
-    argv = [sys.executable, "-P", "-m", "daemon.reloader", "--cpu-s", str(cpu_s)]
-    if path is not None:
-        argv += ["--config", str(path)]
-    for item in overrides:
-        argv += ["--set", item]
-    return argv
+    return [sys.executable, "-P", "-m", "daemon.reloader", "--memory-mb", str(MEMORY_LIMIT_MB)]
 
 
 def child_env() -> dict[str, str]:
@@ -181,44 +241,76 @@ async def _read_bounded(stream: asyncio.StreamReader, limit: int) -> bytes | Non
     return b"".join(chunks)
 
 
-async def load_in_child(
-    path: str | None,
-    overrides: Sequence[str],
-    *,
-    timeout_s: float,
-    argv: Sequence[str] | None = None,
-) -> ReloadResult:
-    """Load and validate in a child process, answering within about ``timeout_s``.
+class Reloader:
+    """Runs one reload at a time, each in a child started ahead (``warm``)."""
 
-    Never raises for what the child does (a crash, a limit, a timeout: ``problems``);
-    cancelled, it kills the child.
-    """
-    cmd = list(argv) if argv is not None else child_argv(path, overrides, CPU_LIMIT_S)
-    try:
-        proc = await asyncio.create_subprocess_exec(
-            *cmd,
-            stdin=asyncio.subprocess.DEVNULL,
-            stdout=asyncio.subprocess.PIPE,
-            stderr=asyncio.subprocess.DEVNULL,
-            env=child_env(),
-            start_new_session=True,  # a Ctrl-C on the terminal is the daemon's, not the child's
-        )
-    except OSError as exc:
-        return ReloadResult(problems=(f"the reloader could not be started ({exc.strerror})",))
-    try:
-        assert proc.stdout is not None
-        async with asyncio.timeout(timeout_s):
-            payload = await _read_bounded(proc.stdout, MAX_OUTPUT_BYTES)
-            returncode = await proc.wait()
-    except TimeoutError:
-        return ReloadResult(problems=("timeout",))
-    finally:
-        await _reap(proc)
-    if payload is None:
-        return ReloadResult(problems=("the reloader's answer was too large",))
-    if returncode != 0 or not payload:
-        return ReloadResult(problems=(_died(returncode),))
-    return decode(payload)
+    def __init__(self, argv: Sequence[str] | None = None) -> None:
+        self._argv = list(argv) if argv is not None else child_argv()
+        self._proc: asyncio.subprocess.Process | None = None
+        self.spawn_error: str | None = None
+
+    async def warm(self) -> None:
+        """Have a child ready for the next request (one that has died is replaced)."""
+        if self._proc is not None and self._proc.returncode is None:
+            return
+        try:
+            self._proc = await asyncio.create_subprocess_exec(
+                *self._argv,
+                stdin=asyncio.subprocess.PIPE,
+                stdout=asyncio.subprocess.PIPE,
+                stderr=asyncio.subprocess.DEVNULL,
+                env=child_env(),
+                start_new_session=True,  # a Ctrl-C on the terminal is the daemon's alone
+            )
+            self.spawn_error = None
+        except OSError as exc:
+            self._proc = None
+            self.spawn_error = f"the reloader could not be started ({exc.strerror or exc})"
+
+    async def load(
+        self, path: str | None, overrides: Sequence[str], *, timeout_s: float
+    ) -> ReloadResult:
+        """Load and validate in the warm child, answering within about ``timeout_s``.
+
+        Never raises for what the child does (a crash, a limit, a timeout: ``problems``);
+        cancelled, it kills the child.
+        """
+        await self.warm()
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return ReloadResult(problems=(self.spawn_error or "the reloader could not start",))
+        request = {"config": path, "overrides": list(overrides), "cpu_s": CPU_LIMIT_S}
+        try:
+            async with asyncio.timeout(timeout_s):
+                await _send(proc, json.dumps(request).encode())
+                assert proc.stdout is not None
+                payload = await _read_bounded(proc.stdout, MAX_OUTPUT_BYTES)
+                returncode = await proc.wait()
+        except TimeoutError:
+            return ReloadResult(problems=(f"timeout (no answer within {timeout_s:g} s)",))
+        finally:
+            await _reap(proc)
+        if payload is None:
+            return ReloadResult(problems=("the reloader's answer was too large",))
+        if returncode != 0 or not payload:
+            return ReloadResult(problems=(_died(returncode),))
+        return decode(payload)
+
+    async def close(self) -> None:
+        proc, self._proc = self._proc, None
+        if proc is not None:
+            await _reap(proc)
+
+
+async def _send(proc: asyncio.subprocess.Process, request: bytes) -> None:
+    """The request, then EOF; a child already gone is found out by its exit status."""
+    stdin = proc.stdin
+    if stdin is None:
+        return
+    with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+        stdin.write(request)
+        await stdin.drain()
+    stdin.close()
 
 
 async def _reap(proc: asyncio.subprocess.Process) -> None:
@@ -231,4 +323,6 @@ async def _reap(proc: asyncio.subprocess.Process) -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(child_main())
+    # The answer is out and nothing else is owed: no interpreter exit (module teardown) to
+    # wait for.
+    os._exit(child_main())

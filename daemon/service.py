@@ -56,7 +56,7 @@ from daemon.core import (
 )
 from daemon.logsetup import RateLimitedLog, configure, flush_logs
 from daemon.notify import Notifier, watchdog_interval_us
-from daemon.reloader import ReloadResult, load_in_child
+from daemon.reloader import Reloader, ReloadResult
 from daemon.scheduler import Ticker, monotonic_us
 from daemon.settings import Config, load_config
 from drivers.bus import (
@@ -429,6 +429,14 @@ class Service:
 
     async def _reload_worker(self) -> None:
         """One reload at a time, off the loop; its result applied between two ticks."""
+        reloader = Reloader(self.reloader_argv)
+        try:
+            await reloader.warm()
+            await self._serve_reloads(reloader)
+        finally:
+            await reloader.close()
+
+    async def _serve_reloads(self, reloader: Reloader) -> None:
         while True:
             await self._reload_wanted.wait()
             self._reload_wanted.clear()
@@ -436,11 +444,8 @@ class Service:
                 continue
             self.reload_running = True
             try:
-                result = await load_in_child(
-                    self.config_path,
-                    self.overrides,
-                    timeout_s=self.reload_timeout_s,
-                    argv=self.reloader_argv,
+                result = await reloader.load(
+                    self.config_path, self.overrides, timeout_s=self.reload_timeout_s
                 )
             except Exception as exc:  # the worker must survive for the next SIGHUP
                 result = ReloadResult(problems=(f"internal error ({type(exc).__name__}: {exc})",))
@@ -448,6 +453,7 @@ class Service:
                 self.reload_running = False
             if not self._shutdown.is_set():
                 self._apply_reload(result)
+                await reloader.warm()  # the next child, ready for the next SIGHUP
 
     def _apply_reload(self, result: ReloadResult) -> None:
         """A validated config's n and profile to the core (at its next tick, through the

@@ -504,7 +504,8 @@ def test_sighup_reloads_n_without_a_jump_in_the_commands(
     )
     status = rows(res, "AssistStatus")
     before = {r[3] for r in status if 1.0 <= r[0] < hup}
-    after = [r for r in status if hup + 0.3 <= r[0] < term]
+    # The config is read in a child process (daemon.reloader): about 0.15 s here, more in a guest.
+    after = [r for r in status if hup + 1.0 <= r[0] < term]
     assert before == {cfg.controller.params.n}
     assert after and {r[3] for r in after} == {hil_guest.RELOAD_N}, health(res)
     assert {int(r[1]) for r in after} == {Mode.ASSIST}

@@ -729,7 +729,7 @@ def test_reload_requests_while_one_runs_are_coalesced_into_one_more() -> None:
         sys.executable,
         "-c",
         "import sys, time; time.sleep(0.5); from daemon.reloader import child_main;"
-        " sys.exit(child_main(['--set=bus.interface=virtual', '--set=recording.enabled=false']))",
+        " sys.exit(child_main([]))",
     ]
 
     async def ten_at_once() -> None:
