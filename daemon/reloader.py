@@ -12,9 +12,9 @@ SIGHUP because starting Python and importing the config code takes about half a 
    ``config``, ``overrides``, ``cpu_s``), or for EOF (the daemon gone) to exit;
 2. limits its CPU to ``cpu_s`` more seconds (SIGXCPU past it) and loads with
    ``daemon.settings.load_config(config, overrides)``, exactly as at start-up;
-3. writes one pickle to stdout: ``("ok", Config)`` or ``("refused", [problem, ...])``, and
-   exits 0. A problem it can name (a ConfigError's, a memory limit, a recursion) is a refusal,
-   never a traceback.
+3. writes one pickle to stdout: ``("ok", Config, notes)`` or ``("refused", [problem, ...],
+   notes)`` (notes: a limit it was not allowed to set), and exits 0. A problem it can name
+   (a ConfigError's, a memory limit, a recursion) is a refusal, never a traceback.
 
 The parent kills it at a wall-clock deadline from the request and reads at most
 ``MAX_OUTPUT_BYTES``; its stderr goes to /dev/null; it gets no ``$NOTIFY_SOCKET`` (only the
@@ -56,6 +56,8 @@ class ReloadResult:
 
     config: Any = None  # daemon.settings.Config, typed loosely: this module stays light
     problems: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
+    """What the child could not do but loaded without (a limit it was not allowed to set)."""
 
     @property
     def ok(self) -> bool:
@@ -139,7 +141,7 @@ def _request() -> tuple[str | None, list[str], int] | None:
     return (None if path is None else str(path)), overrides, cpu_s
 
 
-def _answer(result: tuple[str, Any]) -> None:
+def _answer(result: tuple[Any, ...]) -> None:
     try:
         payload = pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)
     except Exception as exc:  # MemoryError included
@@ -156,11 +158,14 @@ def child_main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     with contextlib.suppress(OSError):
         os.nice(CHILD_NICE)  # the control loop comes first for the CPU
+    # A limit the kernel or a seccomp filter refuses (the unit's ~@resources may) is noted in
+    # the answer, and the parent's deadline remains the bound: no reload is lost to it.
+    notes: list[str] = []
     try:
         _limit_memory(args.memory_mb)
-        problem = _warm_up(args.memory_mb)
     except (ValueError, OSError) as exc:
-        problem = f"the reloader cannot limit itself ({exc})"
+        notes.append(f"the reloader runs without its memory limit ({exc})")
+    problem = _warm_up(args.memory_mb)
     try:
         request = _request()
     except MemoryError:
@@ -170,14 +175,13 @@ def child_main(argv: Sequence[str] | None = None) -> int:
         return 0
     path, overrides, cpu_s = request
     if problem is not None:
-        _answer(("refused", [problem]))
+        _answer(("refused", [problem], notes))
         return 0
     try:
         _limit_cpu(cpu_s)
-    except (ValueError, OSError) as exc:  # load nothing unbounded
-        _answer(("refused", [f"the reloader cannot limit itself ({exc})"]))
-        return 0
-    _answer(_load(path, overrides, args.memory_mb))
+    except (ValueError, OSError) as exc:
+        notes.append(f"the reloader runs without its CPU limit ({exc})")
+    _answer((*_load(path, overrides, args.memory_mb), notes))
     return 0
 
 
@@ -197,13 +201,14 @@ def decode(payload: bytes) -> ReloadResult:
     """The child's answer as a ReloadResult; anything malformed is a refusal."""
     try:
         answer = _PackageUnpickler(io.BytesIO(payload)).load()
-        kind, body = answer
+        kind, body, *rest = answer
+        notes = tuple(str(n) for n in rest[0]) if rest else ()
     except Exception as exc:
         return ReloadResult(problems=(f"unreadable answer from the reloader ({exc})",))
     if kind == "ok" and body is not None:
-        return ReloadResult(config=body)
+        return ReloadResult(config=body, notes=notes)
     if kind == "refused" and isinstance(body, list) and body:
-        return ReloadResult(problems=tuple(str(p) for p in body))
+        return ReloadResult(problems=tuple(str(p) for p in body), notes=notes)
     return ReloadResult(problems=("unreadable answer from the reloader",))
 
 

@@ -458,6 +458,8 @@ class Service:
     def _apply_reload(self, result: ReloadResult) -> None:
         """A validated config's n and profile to the core (at its next tick, through the
         envelope's limits); anything else that changed is named and ignored."""
+        for note in result.notes:
+            self._faultlog.log(logging.WARNING, "reload:note", f"reload: {note}")
         if not result.ok:
             self.stats.reloads_refused += 1
             problems = result.problems

@@ -769,3 +769,30 @@ def test_a_config_with_thousands_of_problems_logs_a_bounded_number(
     refused = [r.getMessage() for r in caplog.records if "reload refused" in r.getMessage()]
     assert 2 <= len(refused) <= 25, len(refused)
     assert "k0" in refused[0] and "more" in refused[-1], refused[-3:]
+
+
+def test_a_reloader_not_allowed_to_limit_itself_still_reloads_and_says_so(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """Under a seccomp filter that refuses setrlimit (the unit's ~@resources may), the reload
+    is not lost: it runs bounded by the deadline alone, and the log says so."""
+    service, daemon_bus, chair_bus = _service(str(DEFAULT_CONFIG_PATH))
+    service.reloader_argv = [
+        sys.executable,
+        "-c",
+        "import resource, sys\n"
+        "def refuse(*a):\n"
+        "    raise PermissionError(1, 'Operation not permitted')\n"
+        "resource.setrlimit = refuse\n"
+        "from daemon.reloader import child_main\n"
+        "sys.exit(child_main([]))\n",
+    ]
+    try:
+        with caplog.at_level("INFO"):
+            _reload_once(service, chair_bus)
+    finally:
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    messages = [r.getMessage() for r in caplog.records]
+    assert service.stats.reloads == 1, messages
+    assert any("without its memory limit" in m for m in messages), messages
