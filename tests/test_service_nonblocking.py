@@ -796,3 +796,39 @@ def test_a_reloader_not_allowed_to_limit_itself_still_reloads_and_says_so(
     messages = [r.getMessage() for r in caplog.records]
     assert service.stats.reloads == 1, messages
     assert any("without its memory limit" in m for m in messages), messages
+
+
+def test_with_the_recording_disk_hung_run_starts_and_drives_without_recording(
+    monkeypatch: pytest.MonkeyPatch,
+    signals_restored: None,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+) -> None:
+    """``wheelassist run`` whose recorder never comes up (its disk hangs): after a bounded
+    wait the loop runs all the same (systemd hears from it), and SIGINT stops it cleanly.
+    The old daemon hung in the recorder's constructor, silent, before its loop."""
+    import daemon.blackbox
+    from daemon import cli
+
+    thaw = threading.Event()
+
+    class HungRecorder:
+        def __init__(self, *a: Any, **kw: Any) -> None:
+            thaw.wait(60.0)
+            raise OSError("thawed too late")
+
+    monkeypatch.setattr(daemon.blackbox, "BlackBoxRecorder", HungRecorder)
+    notify = NotifyListener(tmp_path / "notify")
+    monkeypatch.setenv("NOTIFY_SOCKET", notify.path)
+    watcher = _sigint_when(lambda: any(b"STATUS=starting" in d for _t, d in notify.got))
+    try:
+        rc = cli.main(["run", "--set", "bus.interface=virtual", *_recording_in(tmp_path)])
+    finally:
+        thaw.set()
+        watcher.join(5.0)
+        notify.close()
+    err = capsys.readouterr().err
+    assert any(b"STATUS=starting" in d for _t, d in notify.got), err
+    assert rc == 0, err
+    assert "driving without recording" in err and "stopped:" in err, err
+    assert "Traceback" not in err
