@@ -16,8 +16,9 @@ the bus and the recorder). What a signal does depends on the phase:
   of whatever the loop thread was doing, so it touches nothing else). What was noted in the
   earlier phases is handed over when the loop attaches.
 - STOPPING (after the loop, cleanup until exit): signals are counted and ignored; the service
-  logs them. Once ``wheelassist run`` is done they are blocked (``seal``): the interpreter's
-  own exit gives them their default action back, and a SIGTERM then would still kill it.
+  logs them. Once ``wheelassist run`` is done they are ignored (``seal``): the interpreter's
+  own exit gives handled signals their default action back, and a SIGTERM then would still
+  kill it.
 
 Not covered: a signal before ``daemon.cli.main`` runs (the interpreter's own start-up, ``site``
 with the install's path hooks, the import of ``daemon.cli``: about 0.1 s on the development
@@ -137,12 +138,14 @@ class SignalGate:
     # ----------------------------------------------------------------------- handler
 
     def seal(self) -> None:
-        """The very end of the process: INT/TERM/HUP blocked from here on, so that the
-        interpreter's exit (which gives the signals their default action back before it is
-        done) cannot be cut short; a signal still pending dies with the process."""
+        """The very end of the process: INT/TERM/HUP ignored from here on, so that the
+        interpreter's exit cannot be cut short. (It gives a signal with a Python handler its
+        default action back before it is done, but leaves an ignored one ignored; blocking
+        would not do, since a mask is per thread and any other thread could take it.)"""
         self.detach()
-        with contextlib.suppress(ValueError, OSError):
-            signal.pthread_sigmask(signal.SIG_BLOCK, HANDLED)
+        for sig in HANDLED:
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(sig, signal.SIG_IGN)
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         phase = self.phase
