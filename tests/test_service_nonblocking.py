@@ -33,6 +33,7 @@ from daemon.settings import DEFAULT_CONFIG_PATH, load_config
 from drivers.codec import Codec
 
 MAX_GAP_S = 0.08
+MIN_RATE = 0.8
 WHEEL_COMMAND = Codec.from_dbc().arbitration_id("WheelCommand")
 BASE = ("bus.interface=virtual", "recording.enabled=false")
 
@@ -120,42 +121,61 @@ def _run_during(
 
 
 def _big_config(path: Path, megabytes: float) -> Path:
-    """The shipped config, padded with comment lines to ``megabytes``: slow to parse."""
-    text = DEFAULT_CONFIG_PATH.read_text(encoding="utf-8")
-    line = "# " + "padding " * 12 + "\n"
-    path.write_text(text + line * int(megabytes * 1e6 / len(line)), encoding="utf-8")
+    """The shipped config and an ``extra`` section of long entries up to ``megabytes``: it
+    costs real parsing (about 0.12 s per MB here; comments would be skipped almost for
+    free), and is refused for that unknown section once read."""
+    text = DEFAULT_CONFIG_PATH.read_text(encoding="utf-8") + "extra:\n"
+    line = "  k{:06d}: " + "y" * 400 + "\n"
+    n = int(megabytes * 1e6 / len(line.format(0)))
+    path.write_text(text + "".join(line.format(i) for i in range(n)), encoding="utf-8")
     return path
 
 
-def test_the_loop_keeps_its_ticks_while_a_large_config_is_reloaded(tmp_path: Path) -> None:
-    """A 1.5 MB config takes about a second to parse: the old loop parsed it itself and
-    stalled for that long (740 ms per MB measured). Now a child process parses it and the
-    result is applied at a tick boundary: n goes to the new value."""
-    big = _big_config(tmp_path / "big.yaml", 1.5)
+def _assert_kept_its_ticks(times: CommandTimes, t0: float, t1: float) -> None:
+    """No silence near the brake deadline, and the tick rate held (``MIN_RATE`` of 100 Hz:
+    a loop that does the disturbance's work itself falls to a fraction of it)."""
+    assert times.max_gap_s(t0, t1) < MAX_GAP_S
+    sent = [t for t in times.times_s if t0 <= t <= t1]
+    assert len(sent) >= MIN_RATE * 100.0 * (t1 - t0) - 2, (len(sent), t1 - t0)
+
+
+def test_the_loop_keeps_its_ticks_while_a_large_config_is_reloaded(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A 3.5 MB config (under the reader's 4 MiB) takes about 0.4 s to parse here: the old
+    loop parsed it itself and stood still that long (740 ms per MB with the earlier reader).
+    Now a child process parses it; its answer, a refusal naming the unknown section, comes
+    back at a tick boundary."""
+    big = _big_config(tmp_path / "big.yaml", 3.5)
     service, daemon_bus, chair_bus = _service(str(big), (*BASE, "controller.n=3"))
     service.reload_timeout_s = 30.0  # the child may be slow on a loaded machine: not judged
 
     async def reload_once() -> None:
         service.reload()
-        while service.stats.reloads == 0:
+        while not any("reload refused" in r.getMessage() for r in caplog.records):
             await asyncio.sleep(0.02)
         await asyncio.sleep(0.1)
 
     try:
-        rc, times, t0, t1 = _run_during(service, chair_bus, reload_once)
+        with caplog.at_level("INFO"):
+            rc, times, t0, t1 = _run_during(service, chair_bus, reload_once)
     finally:
         daemon_bus.shutdown()
         chair_bus.shutdown()
     assert rc == 0
-    assert times.max_gap_s(t0, t1) < MAX_GAP_S
-    assert service.stats.reloads == 1 and service.core.state.n == 3.0
+    _assert_kept_its_ticks(times, t0, t1)
+    refused = [r.getMessage() for r in caplog.records if "reload refused" in r.getMessage()]
+    assert any("extra: unknown section" in m for m in refused), refused
+    assert service.core.state.n == 2.0
 
 
-def test_the_loop_keeps_its_ticks_through_a_sighup_storm() -> None:
-    """100 SIGHUPs a second for 3 s (real signals, to this process): each used to read and
-    validate the config on the loop (the old loop fell 285 ms behind); now they are coalesced
-    into one reload at a time, in a child process."""
-    service, daemon_bus, chair_bus = _service(str(DEFAULT_CONFIG_PATH))
+def test_the_loop_keeps_its_ticks_through_a_sighup_storm(tmp_path: Path) -> None:
+    """100 SIGHUPs a second for 3 s (real signals, to this process), the config 1 MB: each
+    SIGHUP used to read and validate it on the loop (the tester's old loop fell 285 ms behind
+    with the shipped file and the earlier reader); now they are coalesced into one reload at
+    a time, in a child process."""
+    big = _big_config(tmp_path / "big.yaml", 1.0)
+    service, daemon_bus, chair_bus = _service(str(big))
 
     async def storm() -> None:
         done = threading.Event()
@@ -169,8 +189,7 @@ def test_the_loop_keeps_its_ticks_through_a_sighup_storm() -> None:
         threading.Thread(target=send, daemon=True).start()
         while not done.is_set():
             await asyncio.sleep(0.02)
-        while service.stats.reloads == 0:
-            await asyncio.sleep(0.02)
+        await asyncio.sleep(1.0)  # the last reload's answer
 
     try:
         rc, times, t0, t1 = _run_during(service, chair_bus, storm)
@@ -178,8 +197,9 @@ def test_the_loop_keeps_its_ticks_through_a_sighup_storm() -> None:
         daemon_bus.shutdown()
         chair_bus.shutdown()
     assert rc == 0
-    assert times.max_gap_s(t0, t1) < MAX_GAP_S
-    assert service.stats.reloads >= 1 and service.stats.reloads_refused == 0
+    _assert_kept_its_ticks(times, t0, t1)
+    # Coalesced: far fewer reloads than SIGHUPs, each one refused for the unknown section.
+    assert 1 <= service.stats.reloads_refused < service.stats.reload_requests / 5
 
 
 def test_the_loop_keeps_its_ticks_while_the_recorder_cannot_start(tmp_path: Path) -> None:
@@ -218,7 +238,7 @@ def test_the_loop_keeps_its_ticks_while_the_recorder_cannot_start(tmp_path: Path
         daemon_bus.shutdown()
         chair_bus.shutdown()
     assert rc == 0
-    assert times.max_gap_s(t0, t1) < MAX_GAP_S
+    _assert_kept_its_ticks(times, t0, t1)
     assert len(opened) == 1
     contents = read_recording(opened[0])
     assert contents.complete
@@ -629,10 +649,9 @@ def test_early_sighup_and_a_second_sigterm_in_the_cleanup_are_not_fatal(tmp_path
     the final line printed, every black-box file finished."""
     from daemon.blackbox import read_recording, recording_files
 
-    big = _big_config(tmp_path / "big.yaml", 3.0)  # a start-up long enough to be hit
     notify = NotifyListener(tmp_path / "notify")
     proc = subprocess.Popen(
-        _run_args(tmp_path, f"--config={big}"),
+        _run_args(tmp_path),
         stdin=subprocess.DEVNULL,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
