@@ -54,6 +54,7 @@ from daemon.core import (
     LogKind,
     fault_names,
 )
+from daemon.exitcodes import ExitCode
 from daemon.logsetup import RateLimitedLog, configure, flush_logs
 from daemon.notify import Notifier, watchdog_interval_us
 from daemon.reloader import Reloader, ReloadResult
@@ -74,9 +75,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("wheelassist")
 
-EXIT_OK = 0
-EXIT_CONFIG = 2
-EXIT_BUS = 3
 REOPEN_BACKOFF_S = (0.2, 0.5, 1.0, 2.0, 5.0)
 RELOAD_TIMEOUT_S = 3.0
 """A reload's child gets this long (wall clock) to answer; it is killed after it."""
@@ -508,7 +506,7 @@ class Service:
             log.error("cannot open the bus: %s", exc)
             if gate is not None:
                 gate.detach()
-            return EXIT_BUS
+            return ExitCode.BUS
         self.notifier.claim_watchdog()  # only this thread, the loop's, feeds the watchdog
         if gate is not None:
             early = gate.attach(asyncio.get_running_loop(), self._on_stop_signal, self.reload)
@@ -537,7 +535,7 @@ class Service:
                     ", ".join(names),
                 )
             self._log_stopped()
-        return EXIT_OK
+        return ExitCode.OK
 
     def _on_stop_signal(self, signum: int) -> None:
         self.request_shutdown()
@@ -642,7 +640,7 @@ def main(args: argparse.Namespace) -> int:
             # it opens is finished rather than cut off at exit.
             deferred.wait_ready(RECORDER_START_WAIT_S)
             closed = close_recorder_within(deferred, RECORDER_CLOSE_TIMEOUT_S)
-        return _exit_status(EXIT_OK, closed)
+        return _exit_status(ExitCode.OK, closed)
     rc = asyncio.run(service.run())
     return _exit_status(rc, service.recorder_closed_in_time)
 
