@@ -7,7 +7,8 @@ GIL. So the service (:class:`Reloader`) keeps one child ready ("warm"), started 
 SIGHUP because starting Python and importing the config code takes about half a second here
 (more in a slow guest), which a reload should not wait for. The child
 
-1. sets its own limits first: a lower priority (nice 5), address space ``--memory-mb``, no
+1. sets its own limits first: the idle scheduling class (``CHILD_BOOTSTRAP``; nice 19
+   where that is refused), address space ``--memory-mb``, no
    core file; then imports the config code and waits for one request on stdin (JSON:
    ``config``, ``overrides``, ``cpu_s``), or for EOF (the daemon gone) to exit;
 2. limits its CPU to ``cpu_s`` more seconds (SIGXCPU past it) and loads with
@@ -41,7 +42,19 @@ from typing import Any
 MEMORY_LIMIT_MB = 256
 CPU_LIMIT_S = 3
 """CPU seconds a request may use in the child (its import before the request not counted)."""
-CHILD_NICE = 5
+CHILD_NICE = 19
+CHILD_BOOTSTRAP = (
+    "import os\n"
+    "try:\n"
+    "    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))\n"
+    "except (AttributeError, OSError):\n"
+    "    pass\n"
+    "from daemon.reloader import child_main\n"
+    "os._exit(child_main())\n"
+)
+"""The child's first act, before it imports anything: the idle scheduling class, so that it
+only ever runs on CPU time the control loop leaves (on a one-CPU computer, and in the
+one-CPU test guest, a warm-up at nice 5 took whole ticks from the loop)."""
 MAX_OUTPUT_BYTES = 1 << 20
 MAX_REQUEST_BYTES = 1 << 16
 MAX_PROBLEMS = 50
@@ -157,7 +170,7 @@ def child_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--memory-mb", type=int, default=MEMORY_LIMIT_MB)
     args = parser.parse_args(argv)
     with contextlib.suppress(OSError):
-        os.nice(CHILD_NICE)  # the control loop comes first for the CPU
+        os.nice(CHILD_NICE)  # where SCHED_IDLE was refused: the control loop comes first
     # A limit the kernel or a seccomp filter refuses (the unit's ~@resources may) is noted in
     # the answer, and the parent's deadline remains the bound: no reload is lost to it.
     notes: list[str] = []
@@ -214,7 +227,7 @@ def decode(payload: bytes) -> ReloadResult:
 
 def child_argv() -> list[str]:
     # -P: the working directory is not put on sys.path (a stray daemon/ there is not run).
-    return [sys.executable, "-P", "-m", "daemon.reloader", "--memory-mb", str(MEMORY_LIMIT_MB)]
+    return [sys.executable, "-P", "-c", CHILD_BOOTSTRAP, "--memory-mb", str(MEMORY_LIMIT_MB)]
 
 
 def child_env() -> dict[str, str]:
@@ -224,6 +237,13 @@ def child_env() -> dict[str, str]:
     root = str(Path(__file__).resolve().parent.parent)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
     return env
+
+
+def _idle(pid: int) -> None:
+    """The child in the idle scheduling class from its first instruction on, its interpreter's
+    start included (``CHILD_BOOTSTRAP`` does the same from inside, where this came too late)."""
+    with contextlib.suppress(AttributeError, OSError):
+        os.sched_setscheduler(pid, os.SCHED_IDLE, os.sched_param(0))
 
 
 def _died(returncode: int) -> str:
@@ -268,6 +288,7 @@ class Reloader:
                 start_new_session=True,  # a Ctrl-C on the terminal is the daemon's alone
             )
             self.spawn_error = None
+            _idle(self._proc.pid)
         except OSError as exc:
             self._proc = None
             self.spawn_error = f"the reloader could not be started ({exc.strerror or exc})"

@@ -508,7 +508,8 @@ def test_sighup_reloads_n_without_a_jump_in_the_commands(
     after = [r for r in status if hup + 1.0 <= r[0] < term]
     assert before == {cfg.controller.params.n}
     assert after and {r[3] for r in after} == {hil_guest.RELOAD_N}, health(res)
-    assert {int(r[1]) for r in after} == {Mode.ASSIST}
+    faults = sorted({f.name for r in after for f in Fault if int(r[4]) & f.mask})
+    assert {int(r[1]) for r in after} == {Mode.ASSIST}, f"faults {faults}\n{health(res)}"
     # From the drive's start: STARTUP_NOT_NEUTRAL latches at power-up until the neutral stick.
     assert latched([r for r in status if 1.0 <= r[0] < term]) == [], health(res)
     assert any("reload: n=6" in line for _, line in res["daemon"]["stderr"])
