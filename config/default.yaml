@@ -109,8 +109,8 @@ recording:
   enabled: true  # record every received and sent frame
   directory: "/var/log/wheelassist"  # where the rotating logs go: an absolute path, not / nor in a system directory
   format: "blf"  # log file format; blf | asc | log | csv
-  max_file_mb: 16.0  # rotate at this size; [0.1, 4096] MiB
-  max_total_mb: 256.0  # delete the oldest files past this total; [1, 65536] MiB
+  max_file_mb: 16.0  # rotate at this size at the most (earlier on a small budget or disk: 1/8 of either); [0.1, 4096] MiB
+  max_total_mb: 256.0  # delete the oldest files past this total (files holding a stop: up to half of it); [1, 65536] MiB
   flush_interval_s: 1.0  # a power cut loses at most this much; [0.05, 10] s
   queue_frames: 20000  # frames buffered before drops are counted; [100, 1e+07]
 

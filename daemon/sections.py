@@ -213,9 +213,19 @@ class Recording:
         doc="where the rotating logs go: an absolute path, not / nor in a system directory",
     )
     format: str = param("blf", choices=("blf", "asc", "log", "csv"), doc="log file format")
-    max_file_mb: float = param(16.0, unit="MiB", lo=0.1, hi=4096.0, doc="rotate at this size")
+    max_file_mb: float = param(
+        16.0,
+        unit="MiB",
+        lo=0.1,
+        hi=4096.0,
+        doc="rotate at this size at the most (earlier on a small budget or disk: 1/8 of either)",
+    )
     max_total_mb: float = param(
-        256.0, unit="MiB", lo=1.0, hi=65536.0, doc="delete the oldest files past this total"
+        256.0,
+        unit="MiB",
+        lo=1.0,
+        hi=65536.0,
+        doc="delete the oldest files past this total (files holding a stop: up to half of it)",
     )
     flush_interval_s: float = param(
         1.0, unit="s", lo=0.05, hi=10.0, doc="a power cut loses at most this much"
