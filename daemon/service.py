@@ -179,6 +179,8 @@ class Service:
         self._reopen_attempt = 0
         self._stamp_floor_us = 0
         """No frame taken in is stamped earlier than this: the last tick (see ``_ingest``)."""
+        self._last_stamp_us = -1
+        """The stamp of the last frame taken in: the next one's is later (see ``_ingest``)."""
         self._shutdown = asyncio.Event()
         self._stopped = asyncio.Event()
         self._ready_sent = False
@@ -241,19 +243,25 @@ class Service:
         reached the loop only after it (a late reader) is news to the tick that takes it in,
         and is judged as such (an implausible encoder step counts from the last tick on). It
         also keeps the recording in time order, which BLF needs (python-can clamps an object
-        older than the file's first one to the file's start).
+        older than the file's first one to the file's start). Stamps are strictly increasing
+        (1 us apart where the floor bunches frames): the estimator drops a sample stamped
+        like the one before as a duplicate, and dropped encoder samples would make the next
+        one's angle step read as an implausible jump (a stalled loop latched
+        ENCODER_IMPLAUSIBLE and stopped a chair in the HIL guest).
         """
         src = self._source
         if src is None:
             return
         on_frame = self.core.on_frame
         recording = self.recorder is not None
-        floor_us = self._stamp_floor_us
+        floor_us = max(self._stamp_floor_us, self._last_stamp_us + 1)
         for item in src.poll():
             if isinstance(item, Frame):
                 self._reopen_attempt = 0
                 self._frame_since_error = True
                 t_us = item.t_us if item.t_us >= floor_us else floor_us
+                floor_us = t_us + 1
+                self._last_stamp_us = t_us
                 if recording:
                     self._record(item.arbitration_id, item.data, t_us, rx=True)
                 on_frame(

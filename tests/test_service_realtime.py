@@ -9,6 +9,7 @@ signals-as-methods) without SocketCAN; the separate-process tier over vcan0 is
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 import uuid
 from dataclasses import dataclass
@@ -317,13 +318,50 @@ def test_a_frame_is_never_stamped_before_the_previous_tick() -> None:
     )
     service._ingest()
     pending = service.core._pending
-    assert [v.t_us for v in pending] == [1_000_000, 1_000_000, 1_004_000]
+    # Strictly increasing: two frames stamped alike, the estimator would drop the second.
+    assert [v.t_us for v in pending] == [1_000_000, 1_000_001, 1_004_000]
     assert [round(m.timestamp * 1e6) for m in recorder.messages] == [
         1_000_000,
-        1_000_000,
+        1_000_001,
         1_004_000,
     ]
     assert service.stats.bus_errors == 1 and service._bus_fault
+    daemon_bus.shutdown()
+
+
+def test_encoder_frames_bunched_behind_a_late_tick_are_no_implausible_jump() -> None:
+    """A stalled loop takes in several encoder frames that all arrived before the previous
+    tick: each keeps a stamp of its own (the floor, then 1 us apart), so none is dropped as a
+    duplicate sample and the step after them is one frame's, not an encoder jump."""
+    from daemon.faults import Fault
+    from drivers.bus import Frame
+    from drivers.codec import Codec
+
+    codec = Codec.from_dbc()
+    cfg = load_config(None, ["bus.interface=virtual", "recording.enabled=false"])
+    daemon_bus, other_bus = _buses()
+    other_bus.shutdown()
+    service = Service(cfg, bus=daemon_bus, notifier=Notifier(""))
+    step_rad = 0.12  # 12 rad/s at 100 Hz: the chair near its top speed
+
+    def encoders(k: int, t_us: int) -> Frame:
+        angle = (k * step_rad + math.pi) % (2 * math.pi) - math.pi
+        data = codec.encode("WheelEncoders", {"LeftAngle": angle, "RightAngle": angle}, k % 16)
+        return Frame(0x110, bytes(data), t_us)
+
+    t0 = 1_000_000
+    frames = [encoders(0, t0), encoders(1, t0 + 10_000)]
+    service._source = _FakeSource(frames)  # type: ignore[assignment]
+    service._ingest()
+    service.core.run_tick(t0 + 15_000, bus_ok=True, shutdown=False)
+    # The loop stalls 45 ms: three frames arrived before the tick at 60 ms, read after it.
+    service._stamp_floor_us = t0 + 60_000
+    late = [encoders(k, t0 + 10_000 * k) for k in (2, 3, 4)] + [encoders(5, t0 + 62_000)]
+    service._source = _FakeSource(late)  # type: ignore[assignment]
+    service._ingest()
+    out = service.core.run_tick(t0 + 65_000, bus_ok=True, shutdown=False).output
+    assert Fault.ENCODER_IMPLAUSIBLE not in out.raised, out.raised
+    assert not out.fault_bits & Fault.ENCODER_IMPLAUSIBLE.mask
     daemon_bus.shutdown()
 
 
