@@ -31,7 +31,7 @@ The scenarios (responder time; each drive under 10 s):
 - ``start-deflected``: the stick deflected from power-up to the end; SIGTERM at 5 s.
 - ``sigterm``: forward at speed; SIGTERM at 5 s, mid-drive.
 - ``sighup``: driving; the config rewritten with controller.n = 6 and SIGHUP at 4 s; SIGTERM
-  at 7 s.
+  at 9 s.
 - ``bad-frames``: driving; from 3 s a process started before the drive sends 12 corrupt
   frames, 4 a second (until 5.75 s); SIGTERM at 8 s.
 """
@@ -117,7 +117,7 @@ SCENARIOS: dict[str, Scenario] = {
     ),
     "sigterm": Scenario(_drive(0.8, 0.15, 1.0, 20.0), ((5.0, "sigterm"),), 5.0 + TAIL_S),
     "sighup": Scenario(
-        _drive(0.6, 0.35, 1.0, 20.0), ((4.0, "sighup"), (7.0, "sigterm")), 7.0 + TAIL_S
+        _drive(0.6, 0.35, 1.0, 20.0), ((4.0, "sighup"), (9.0, "sigterm")), 9.0 + TAIL_S
     ),
     "bad-frames": Scenario(
         _drive(0.7, 0.2, 1.0, 20.0), ((3.0, "bad-frames"), (8.0, "sigterm")), 8.0 + TAIL_S

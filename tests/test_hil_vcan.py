@@ -504,15 +504,19 @@ def test_sighup_reloads_n_without_a_jump_in_the_commands(
     )
     status = rows(res, "AssistStatus")
     before = {r[3] for r in status if 1.0 <= r[0] < hup}
-    # The config is read in a child process (daemon.reloader): about 0.15 s here, more in a guest.
-    after = [r for r in status if hup + 1.0 <= r[0] < term]
+    # The config is read in a child process in the idle scheduling class (daemon.reloader):
+    # about 0.15 s on the host, seconds in the busy guest. Judged from the daemon's own word
+    # that it applied the reload (its log line, written after the core took the new n), within
+    # the reload's deadline (3 s) and a margin for the guest.
+    applied = [t for t, line in res["daemon"]["stderr"] if "reload: n=6" in line]
+    assert applied and hup < applied[0] < hup + 4.0, health(res)
+    after = [r for r in status if applied[0] + 0.2 <= r[0] < term]
     assert before == {cfg.controller.params.n}
     assert after and {r[3] for r in after} == {hil_guest.RELOAD_N}, health(res)
     faults = sorted({f.name for r in after for f in Fault if int(r[4]) & f.mask})
     assert {int(r[1]) for r in after} == {Mode.ASSIST}, f"faults {faults}\n{health(res)}"
     # From the drive's start: STARTUP_NOT_NEUTRAL latches at power-up until the neutral stick.
     assert latched([r for r in status if 1.0 <= r[0] < term]) == [], health(res)
-    assert any("reload: n=6" in line for _, line in res["daemon"]["stderr"])
     # Each commanded wheel speed changes by at most what the envelope's accelerations allow
     # over the time between frames (floored at one tick: a frame sent late is followed by
     # one sent sooner, but the daemon's own step was a tick), plus SEND_JITTER_S of that
