@@ -169,6 +169,51 @@ def test_the_loop_keeps_its_ticks_while_a_large_config_is_reloaded(
     assert service.core.state.n == 2.0
 
 
+BAD_CONFIGS = {
+    "non-UTF-8": b"controller:\n  n: 3 \xff\xfe\n",
+    "billion laughs": b"a: &a [x, x]\n"
+    + b"".join(
+        f"{c}: &{c} [*{p}, *{p}]\n".encode() for p, c in zip("abcdefgh", "bcdefghi", strict=True)
+    ),
+    "recursive anchor": b"controller: &a [*a]\n",
+    "over 4 MiB": b"# " + b"x" * (4 * 1024 * 1024) + b"\n",
+    "empty channel": b"bus:\n  channel: ''\n",
+}
+
+
+@pytest.mark.parametrize("kind", sorted(BAD_CONFIGS))
+def test_a_sighup_with_a_bad_file_is_refused_and_the_drive_goes_on(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture, kind: str
+) -> None:
+    """Every kind of file the bounded reader refuses, read at a SIGHUP: "reload refused" with
+    the reason, n unchanged, and the loop keeps its ticks meanwhile."""
+    path = tmp_path / "bad.yaml"
+    path.write_bytes(BAD_CONFIGS[kind])
+    service, daemon_bus, chair_bus = _service(str(path), (*BASE, "controller.n=3"))
+    service.reload_timeout_s = 30.0  # the child may be slow on a loaded machine: not judged
+    n_before = service.core.state.n
+
+    async def reload_once() -> None:
+        service.reload()
+        while not any("reload refused" in r.getMessage() for r in caplog.records):
+            await asyncio.sleep(0.02)
+        await asyncio.sleep(0.1)
+
+    try:
+        with caplog.at_level("INFO"):
+            rc, times, t0, t1 = _run_during(service, chair_bus, reload_once)
+    finally:
+        daemon_bus.shutdown()
+        chair_bus.shutdown()
+    assert rc == 0
+    _assert_kept_its_ticks(times, t0, t1)
+    refused = [r.getMessage() for r in caplog.records if "reload refused" in r.getMessage()]
+    assert refused and all("timeout" not in m and "internal error" not in m for m in refused)
+    assert any(str(path) in m or "bus.channel" in m for m in refused), refused
+    assert service.core.state.n == n_before
+    assert not any(r.exc_info for r in caplog.records)
+
+
 def test_the_loop_keeps_its_ticks_through_a_sighup_storm(tmp_path: Path) -> None:
     """100 SIGHUPs a second for 3 s (real signals, to this process), the config 1 MB: each
     SIGHUP used to read and validate it on the loop (the tester's old loop fell 285 ms behind
