@@ -62,24 +62,21 @@ def seconds(text: str) -> float:
     return value
 
 
+def _int_in(text: str, lo: int, hi: int, what: str) -> int:
+    value = _int(text)
+    if value is None or not lo <= value <= hi:
+        raise argparse.ArgumentTypeError(f"expected {what} from {lo} to {hi}, got {text!r}")
+    return value
+
+
 def seed(text: str) -> int:
     """A noise seed: an integer from 0 to ``MAX_SEED`` (numpy refuses negative ones)."""
-    value = _int(text)
-    if value is None or not 0 <= value <= MAX_SEED:
-        raise argparse.ArgumentTypeError(
-            f"expected an integer seed from 0 to {MAX_SEED}, got {text!r}"
-        )
-    return value
+    return _int_in(text, 0, MAX_SEED, "an integer seed")
 
 
 def seed_count(text: str) -> int:
     """How many seeds: an integer from 1 to ``MAX_SEEDS``."""
-    value = _int(text)
-    if value is None or not 1 <= value <= MAX_SEEDS:
-        raise argparse.ArgumentTypeError(
-            f"expected a whole number of seeds from 1 to {MAX_SEEDS}, got {text!r}"
-        )
-    return value
+    return _int_in(text, 1, MAX_SEEDS, "a whole number of seeds")
 
 
 def v_m_mps(text: str) -> float:
