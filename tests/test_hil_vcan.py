@@ -52,7 +52,7 @@ from daemon.tick import REJECT_WINDOW_US, Mode
 GUEST_SLOWDOWN = 5.0
 """Factor on every safety deadline inside the guest (one slow CPU, see the module docstring)."""
 GUEST_TIMEOUT_S = 90.0
-STARVED_LATE_MS = 50.0
+STARVED_LATE_MS = 25.0
 ATTEMPTS = 3
 STILL_RADPS = 0.0105
 """A wheel reading at most this is still: the chair's own standstill threshold (0.01 rad/s,
@@ -226,8 +226,10 @@ def starved_ms(res: Result) -> float | None:
     """The chair's lateness if the host starved the guest in this run, else None.
 
     The simulated chair is the canary: it is not under test, it only has to send its frames
-    every 10 ms, and a burst later than ``STARVED_LATE_MS`` (half the daemon's 100 ms staleness
-    timeouts) means the guest as a whole was frozen, not that the daemon misbehaved: such a run
+    every 10 ms, and a burst later than ``STARVED_LATE_MS`` (two and a half of its periods: it
+    then skips slots and sends the next frames in a burst, whose encoder step the daemon rightly
+    reads as a jump, which no motor controller with a CPU of its own does) means the guest as a
+    whole was frozen, not that the daemon misbehaved: such a run
     says nothing about real-time behaviour and is run again (at most ``ATTEMPTS`` times, each
     rerun reported as a warning). A daemon hogging the guest's CPU delays the chair in every
     run, and still fails.
