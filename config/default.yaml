@@ -1,5 +1,5 @@
 # wheelassist configuration. Generated from the parameter declarations by
-#   python -m daemon.settings > config/default.yaml
+#   python -m daemon.config.settings > config/default.yaml
 # Every key is optional (its default is shown); ranges are enforced at load.
 # Override any key on the command line with --set section.key=value.
 
@@ -13,7 +13,7 @@ vehicle:
 controller:
   preset: "default"  # paper | default: the base parameter set
   assist_at_start: true  # assistance engaged at power-up (button bit 0 toggles)
-  # The paper's parameters (daemon.controller.ControllerParams),
+  # The paper's parameters (daemon.core.controller.ControllerParams),
   # shown with the default preset's values; uncomment to override:
   # R_v: 0.133  # virtual wheel radius R_v; [0.01, 1] m
   # mu_r: 0.05  # scaler of the minimum incircle radius R_v/mu_r; [0.001, 1]
@@ -128,4 +128,4 @@ bus:
 # Only the offline tools (sim, evaluate, replay; check-config --simulation) accept
 # this section; run and check-config refuse it:
 # simulation:
-#   lift_limits: false  # the envelope's limits may go past the chair's maxima up to their simulation ceilings (daemon.safety.Limits sim_hi: 3.5 m/s forward and at the rim), as the evaluation does to drive the paper's v_m
+#   lift_limits: false  # the envelope's limits may go past the chair's maxima up to their simulation ceilings (daemon.core.safety.Limits sim_hi: 3.5 m/s forward and at the rim), as the evaluation does to drive the paper's v_m

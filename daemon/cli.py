@@ -41,7 +41,7 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
 
 
 def _cmd_check_config(args: argparse.Namespace) -> int:
-    from daemon.settings import load_config
+    from daemon.config.settings import load_config
 
     cfg = load_config(args.file, args.overrides, simulation=args.simulation)
     mode = ", for the offline tools" if args.simulation else ""
@@ -62,12 +62,12 @@ def _lazy(module: str) -> Handler:
     return run
 
 
-_cmd_run = _lazy("daemon.service")
-_cmd_sim = _lazy("daemon.simcli")
-_cmd_responder = _lazy("drivers.whill_sim.runner")
-_cmd_replay = _lazy("daemon.replay")
-_cmd_evaluate = _lazy("daemon.evaluate")
-_cmd_bench = _lazy("daemon.benchcli")
+_cmd_run = _lazy("daemon.runtime.service")
+_cmd_sim = _lazy("daemon.tools.sim.cli")
+_cmd_responder = _lazy("daemon.tools.sim.responder")
+_cmd_replay = _lazy("daemon.tools.replay.run")
+_cmd_evaluate = _lazy("daemon.tools.evaluate.run")
+_cmd_bench = _lazy("daemon.tools.bench.cli")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -173,8 +173,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    # ``run``: SIGINT/SIGTERM/SIGHUP are handled from here on (daemon.startup explains).
-    from daemon import startup
+    # ``run``: SIGINT/SIGTERM/SIGHUP are handled from here on (daemon.runtime.startup explains).
+    from daemon.runtime import startup
 
     if startup.is_run_command(sys.argv[1:] if argv is None else argv):
         return startup.guarded(lambda: _main(argv))
@@ -187,7 +187,7 @@ def _main(argv: Sequence[str] | None) -> int:
     except SystemExit as stop:  # argparse: --help or --version (0), a usage error (2)
         return int(stop.code or 0)
     handler: Handler = args.handler
-    from daemon.config import ConfigError
+    from daemon.config.loader import ConfigError
 
     try:
         return handler(args)

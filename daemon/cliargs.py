@@ -95,8 +95,8 @@ def v_m_mps(text: str) -> float:
 def _max_forward_hi_mps() -> float:
     import dataclasses
 
-    from daemon.params import spec_of, widest_hi
-    from daemon.safety import Limits
+    from daemon.core.params import spec_of, widest_hi
+    from daemon.core.safety import Limits
 
     for f in dataclasses.fields(Limits):
         spec = spec_of(f)
@@ -108,7 +108,7 @@ def _max_forward_hi_mps() -> float:
 
 def fault_spec(text: str) -> str:
     """A ``--fault NAME[/MESSAGE]@SECONDS[:DURATION]``, checked whole (name, message, times)."""
-    from daemon.faultinject import parse_spec
+    from daemon.tools.sim.faultinject import parse_spec
 
     try:
         parse_spec(text)

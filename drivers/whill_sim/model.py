@@ -50,9 +50,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.params import param, spec_of
+from daemon.core.params import param, spec_of
+from daemon.core.units import GRAVITY_MPS2, wrap_angle_rad
 
-GRAVITY_MPS2 = 9.80665
 _TWO_PI = 2.0 * math.pi
 _KMH_TO_MPS = 1.0 / 3.6
 
@@ -312,12 +312,6 @@ class ChairTruth:
     ignored_commands: int
     timeouts: int
     reboots: int
-
-
-def wrap_angle_rad(angle_rad: float) -> float:
-    """Wrap to (-pi, pi], as WheelEncoders carries angles."""
-    wrapped = (angle_rad + math.pi) % _TWO_PI - math.pi
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 def check_params(params: WhillParams) -> list[str]:

@@ -4,7 +4,7 @@
 any I/O or clock of its own (time comes in as integer microseconds):
 
 - ``on_frame`` checks every received frame with a ``Receiver`` that takes ``WheelCommand`` only
-  (DLC, CRC-8, alive counter, ranges: ``drivers.codec``). A valid command goes to
+  (DLC, CRC-8, alive counter, ranges: ``drivers.can.codec``). A valid command goes to
   ``WhillModel.on_command``; a rejected frame on WheelCommand's identifier goes to
   ``WhillModel.on_invalid_command``, which only counts it: it does not refresh the command
   timeout, so a run of bad frames is silence and the chair brakes on its own after
@@ -38,7 +38,7 @@ Frame-level fault injection: ``node.tamper.set(message, kind, active, frames=Non
 ``repeated-counter`` the frame repeats the previous frame's counter (a stuck sender)
 ``wrong-sequence``   the counter jumps by ``WRONG_SEQUENCE_STEP`` (8) instead of 1; a receiver
                      takes the frame after a wrong sequence as its new reference but rejects
-                     it until the sequence is confirmed (``drivers.e2e``'s sync counter), so
+                     it until the sequence is confirmed (``drivers.can.e2e``'s sync counter), so
                      every frame is rejected
 ``wrong-dlc``        the frame is cut to ``WRONG_DLC_BYTES`` (7) bytes
 ``out-of-range``     one signal carries a raw value outside its DBC range, with a good Crc and
@@ -65,19 +65,12 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
-from daemon.params import param, spec_of
-from drivers.codec import (
-    Codec,
-    Decoded,
-    Receiver,
-    ReceiverStats,
-    Rejected,
-    RejectReason,
-    SignalSpec,
-)
-from drivers.e2e import COUNTER_MODULO, PAYLOAD_CRC_BYTES, frame_crc
-from drivers.whill_sim.joystick import BUTTON_ASSIST_TOGGLE, BUTTON_PROFILE_STEP, JoystickSource
+from daemon.core.frames import Decoded, Rejected, RejectReason
+from daemon.core.params import param, spec_of
+from drivers.can.codec import Codec, Receiver, ReceiverStats, SignalSpec
+from drivers.can.e2e import COUNTER_MODULO, PAYLOAD_CRC_BYTES, frame_crc
 from drivers.whill_sim.model import ChairTruth, ErrorCode, SensorReadings, WhillModel
+from drivers.whill_sim.stick import BUTTON_ASSIST_TOGGLE, BUTTON_PROFILE_STEP, JoystickSource
 
 COMMAND_MESSAGE = "WheelCommand"
 JOYSTICK_MESSAGE = "Joystick"

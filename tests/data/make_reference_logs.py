@@ -21,7 +21,7 @@ The logs (BLF, each under 200 kB):
 - ``middrive-stops.blf``: a scripted drive with stops, a profile button press, straight runs
   (heading hold) and a reload to n = 4, of which the first 2 s are cut away: a log that begins
   mid-drive, as a rotated black-box file does (no DAEMON_START); replay compares it from its
-  re-establishment points (see ``daemon.replay``).
+  re-establishment points (see ``daemon.tools.replay.run``).
 
 The helpers (``record``, ``cut``, ``STOPS_TRACE``) are also used by the tests.
 """
@@ -35,11 +35,11 @@ from typing import Any
 
 import can
 
-from daemon.faultinject import hooks_from_specs
-from daemon.recorder import SyncRecorder
-from daemon.settings import Config, load_config
-from daemon.simulation import Simulation, route_simulation
-from drivers.whill_sim import ScriptedJoystick
+from daemon.config.settings import Config, load_config
+from daemon.runtime.recorder import SyncRecorder
+from daemon.tools.sim.faultinject import hooks_from_specs
+from daemon.tools.sim.routes import ScriptedJoystick
+from daemon.tools.sim.simulation import Simulation, route_simulation
 
 DATA_DIR = Path(__file__).resolve().parent
 

@@ -1,0 +1,638 @@
+"""The geometric assistive controller (Tafrishi et al., ICRA 2022) and the layer that drives it.
+
+Two layers, both pure (no clock, no I/O, no module-level mutable state; the two memos of
+``with_reliance`` and ``without_heading_hold`` only reuse results of pure functions):
+
+1. **The paper's control law**, one function per equation, under the names other tools call:
+   ``incircle_radius`` (EQ:HeightQCO), ``projection_angle`` (Eq:Finalcapparameters with
+   Eq:FinalformulaguessSc), ``rolling_rate`` (Eq:Thedeltafunction), ``assistive_command``
+   (Eq:Geoemtricocontrolvector with Eq:Thegammafunction and Eq:Alphageodesicarclength),
+   ``blend`` (Eq:theControllerMainDefi) and ``stability_bound_sq`` (the corrected form of
+   Eq:TransformNewInqControllerStableBound). They implement the formulas as written, with the
+   errata E1-E5 of ``controller-notes.md``:
+
+   - E1: R_i depends on |phi| and is computed as R_v/mu_r + R_v sin|phi| / (1 + sin|phi|), the
+     exact inradius of the paper's isosceles triangle, which stays accurate near |phi| = pi/2.
+   - E2: alpha_s carries the sign of the heading difference dpsi.
+   - E3: T is a speed scale in m/s.
+   - E4: rolling_rate compares |v_prev| with v_c (reverse).
+   - E5: ||u_c||^2 <= delta^2 [(1 + mu_r)^2 + (mu_r tan(zeta(pi/2)) / R_v)^2].
+
+   Angles (phi, dpsi) are clamped to [-pi/2, pi/2], the paper's domain. Any non-finite argument
+   gives NaN results (never an exception); rejecting such inputs is the job of layer 2.
+
+2. **The controller step** ``controller_step``: joystick mapping (controller-notes choice 4),
+   heading reference and heading hold (choice 1), reverse, spin on the spot, neutral and
+   faults (choice 6), and the blend. It returns the blended target *before* the safety gate
+   (``daemon.core.safety``), which enforces the hard envelope (choice 3) and ramps every stop.
+
+Units: SI everywhere (m, s, rad, m/s, rad/s); stick deflections are in [-1, 1].
+
+Presets
+-------
+``PAPER`` keeps the paper's numbers: R_v = 0.133 m, sigma = 0.38, T = 2 m/s, lambda_t = 25.
+The paper gives no mu_r ("a small scaler"); PAPER uses mu_r = 0.1, the value of the reference
+table in controller-notes.md. It is also physically sensible: R_i >= R_v/mu_r = 1.33 m and the
+controller's path curvature u_omega_c / u_v_c = tan(zeta) / (R_i + R_v) is at most
+tan(zeta(pi/2)) mu_r / (R_v (1 + mu_r)) = 1.61 1/m (a 0.62 m turning radius, about the chair's
+own size) and about 0.45 1/m (2.2 m) at a 17 degree heading difference. v_m and n vary per run
+in the paper; PAPER states v_m = 2.0 m/s (one of the paper's v_m and the reference table's) and
+n = 2 (the paper gives no n).
+
+``DEFAULT`` is for driving a WHILL-class chair in SI units. With lambda_t = 25 and SI inputs,
+delta = u_vu / 25, so the controller's command is about 4 % of the user's and blending with
+n > 1 mostly just scales the chair down by 1/n (choice 2). DEFAULT therefore chooses:
+
+- lambda_t = 1 + mu_r = 1.05: at phi = 0 and below v_c, u_v_c = u_vu (1 + mu_r) / lambda_t = u_vu
+  exactly, so the blend does not slow straight driving; the controller's share then shapes the
+  turn (at a full 45 degree stick, u_omega_u = 1.06 rad/s and u_omega_c = 0.52 rad/s, so the
+  blend softens the user's turn rate at speed) and governs top speed (below).
+- mu_r = 0.05, chosen on the simulated routes (docs/evaluation.md: tuned on seeds 0-2, checked
+  on held-out seeds and with two driver models): half PAPER's, so the minimum incircle radius
+  R_v/mu_r is 2.66 m and the controller's tightest path curvature 0.84 1/m (a 1.19 m radius)
+  instead of 1.61 1/m. With mu_r = 0.1 the controller turned harder than the user-only mapping
+  at speed and the simulated driver weaved (path error +28 % against no assistance); with 0.05
+  it is -15 % on held-out seeds.
+- v_m = the forward speed limit of the stick mapping (6 km/h = 1.667 m/s), so v_c =
+  v_m (1 - sigma) = 1.03 m/s, and above v_c the exponential of Eq:Thedeltafunction acts as a
+  soft governor: with n = 2 and the stick full forward the blended speed settles where
+  v = (v_max + v_max exp(-(v - v_c)/T)) / 2, i.e. at about 1.49 m/s instead of 1.67 m/s.
+- sigma = 0.38 and T = 2 m/s as the paper: both are already SI quantities (a ratio, a speed).
+- n = 2: an equal share, far from the upper end the paper's last remark warns about (large n
+  removes the user's authority).
+
+
+Controller-layer choices (beyond the notes)
+-------------------------------------------
+- Heading hold (``heading_hold``): while |phi| <= ``hold_deadband_rad`` the reference psi_ref is
+  latched at the yaw of the first such step and dpsi = wrap(psi_ref - psi). The held error is
+  limited to ``hold_max_error_rad`` by dragging psi_ref along ("leash"), so a chair knocked off
+  its line is corrected by at most that angle, never by a large turn the user did not ask for,
+  and the limit introduces no jump. Leaving the deadband, a neutral stick, assistance off and a
+  fault all release the latch.
+- Linear zone of zeta (``zeta_linear_zone_rad`` = d0): zeta grows like 2 sqrt(|dpsi| / pi)
+  near 0 (infinite slope), so a heading-hold loop around dpsi = 0 would chatter. For
+  |dpsi| < d0 the controller uses the chord zeta(d0) |dpsi| / d0 (signed like dpsi) instead of
+  zeta(dpsi); the chord meets the curve at d0 (continuous), lies below it (zeta is concave on
+  the domain, so every bound above still holds) and makes u_omega_c Lipschitz in dpsi. d0 = 0
+  is the paper exactly (PAPER_CONFIG).
+- Spin on the spot: with the stick sideways, u_vu -> 0, so delta -> 0 and the controller's
+  share vanishes; the plain blend would leave the user only 1/n of the yaw rate. Inside the
+  wedge |phi| >= ``spin_blend_start_rad`` the reliance n is reduced smoothly to
+  n_eff = 1 + (n - 1)(1 - s), s = smoothstep((|phi| - start) / (pi/2 - start)), so at
+  |phi| = pi/2 the command is the user's own, |u_omega| = omega_max |Side| <= omega_max, and
+  elsewhere it is still a blend (between user and controller). This is a safety choice outside
+  the paper's domain and applies to every preset, like the safety envelope.
+- Reverse (Forward < 0): the controller is evaluated on |u_vu| with the stick angle
+  atan2(-Side, |Forward|) (the rear half mirrored onto the front, never extrapolated past
+  pi/2), and its speed is given the sign of u_vu. u_omega_c keeps the sign of dpsi, so stick
+  back-left turns counter-clockwise like the user-only mapping omega_max * (-Side), and a
+  heading-hold correction turns the right way whichever way the chair rolls.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass
+from typing import Any, overload
+
+from daemon.core.command import STOP, Command
+from daemon.core.params import param, spec_of
+from daemon.core.units import wrap_angle_rad
+
+HALF_PI = math.pi / 2.0
+_NAN = math.nan
+
+Pair = tuple[float, float]
+
+
+def _validate(obj: Any) -> None:
+    """Refuse a dataclass whose numeric fields are non-finite or outside their declared range.
+
+    Construction-time only (config load): the ranges come from the ``param`` declarations, so
+    they are stated once. The hot path never raises.
+    """
+    for field in dataclasses.fields(obj):
+        spec = spec_of(field)
+        value = getattr(obj, field.name)
+        if spec is None or isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if not math.isfinite(value):
+            raise ValueError(f"{type(obj).__name__}.{field.name}: {value!r} is not finite")
+        if (spec.lo is not None and value < spec.lo) or (spec.hi is not None and value > spec.hi):
+            raise ValueError(
+                f"{type(obj).__name__}.{field.name}: {value!r} outside [{spec.lo}, {spec.hi}]"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerParams:
+    """Parameters of the paper's control law, under the paper's symbols (SI units).
+
+    - ``R_v``: virtual wheel radius [m] (= the drive wheel radius R, WHILL 0.133 m).
+    - ``mu_r``: the "small scaler" of EQ:HeightQCO [1]; R_i >= R_v / mu_r.
+    - ``sigma``: critical velocity ratio [1], v_c = v_m (1 - sigma) (Eq:Thedeltafunction).
+    - ``T``: speed scale of the exponential in lambda_s [m/s] (erratum E3).
+    - ``lambda_t``: the "time step difference" dividing lambda_s [1] (Eq:Thedeltafunction).
+    - ``v_m``: maximum velocity allowance [m/s].
+    - ``n``: reliance on the controller [1] (Eq:theControllerMainDefi), n = 1 is the user alone;
+      at most 25.5 because it travels as uint8 at 0.1 resolution on the bus.
+
+    The class defaults are the ``DEFAULT`` preset (see the module docstring).
+    """
+
+    R_v: float = param(0.133, unit="m", lo=0.01, hi=1.0, doc="virtual wheel radius R_v")
+    mu_r: float = param(
+        0.05, unit="1", lo=0.001, hi=1.0, doc="scaler of the minimum incircle radius R_v/mu_r"
+    )
+    sigma: float = param(
+        0.38, unit="1", lo=0.0, hi=1.0, doc="critical velocity ratio, v_c = v_m (1 - sigma)"
+    )
+    T: float = param(
+        2.0, unit="m/s", lo=0.01, hi=100.0, doc="speed scale of lambda_s's decay above v_c"
+    )
+    lambda_t: float = param(
+        1.05, unit="1", lo=0.5, hi=1000.0, doc="divisor of lambda_s in delta = lambda_s/lambda_t"
+    )
+    v_m: float = param(6.0 / 3.6, unit="m/s", lo=0.1, hi=10.0, doc="maximum velocity allowance v_m")
+    n: float = param(
+        2.0, unit="1", lo=1.0, hi=25.5, doc="reliance on the controller (1 = user alone)"
+    )
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    @property
+    def v_c(self) -> float:
+        """Critical velocity v_c = v_m (1 - sigma) [m/s] (Eq:Thedeltafunction)."""
+        return self.v_m * (1.0 - self.sigma)
+
+
+PAPER = ControllerParams(R_v=0.133, mu_r=0.1, sigma=0.38, T=2.0, lambda_t=25.0, v_m=2.0, n=2.0)
+"""The paper's numbers (mu_r, v_m and n are not fixed by the paper: see the module docstring)."""
+
+DEFAULT = ControllerParams()
+"""SI-meaningful assistance for a WHILL-class chair (reasoning in the module docstring)."""
+
+PRESETS: dict[str, ControllerParams] = {"paper": PAPER, "default": DEFAULT}
+
+
+def with_reliance(params: ControllerParams, n: float) -> ControllerParams:
+    """``params`` with the reliance ``n`` (a live reload changes only n).
+
+    The same value as ``dataclasses.replace(params, n=n)``, validated by ``__post_init__`` as
+    that is, but built once per (params, n) and then reused: the tick asks for it a hundred
+    times a second, and validating the same seven numbers each time was a tenth of a tick.
+    ValueError for an n outside its declared range, as ``replace`` raises.
+    """
+    if n == params.n:
+        return params
+    return _with_reliance(params, n)
+
+
+@functools.lru_cache(maxsize=16)
+def _with_reliance(params: ControllerParams, n: float) -> ControllerParams:
+    # A memo of a pure function of immutable values (n steps by 0.1 on the bus): it holds no
+    # state any result depends on.
+    return dataclasses.replace(params, n=n)
+
+
+# --------------------------------------------------------------------------------------------
+# Layer 1: the paper's functions
+# --------------------------------------------------------------------------------------------
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return min(max(x, lo), hi)
+
+
+def _clamp_angle(angle_rad: float) -> float:
+    return _clamp(angle_rad, -HALF_PI, HALF_PI)
+
+
+def incircle_radius(phi: float, params: ControllerParams) -> float:
+    """R_i(phi) of EQ:HeightQCO [m], with |phi| (erratum E1), phi clamped to [-pi/2, pi/2].
+
+    The square root of EQ:HeightQCO is the inradius of the isosceles triangle with legs
+    r_i = R_v / cos(phi) and base l_i = 2 R_v tan(phi); it equals R_v sin|phi| / (1 + sin|phi|)
+    exactly, which is the form used (no tan(pi/2), no lost digits near |phi| = pi/2). Range:
+    [R_v/mu_r, R_v/mu_r + R_v/2]. Non-finite phi gives NaN.
+    """
+    if not math.isfinite(phi):
+        return _NAN
+    s = math.sin(abs(_clamp_angle(phi)))
+    return params.R_v / params.mu_r + params.R_v * s / (1.0 + s)
+
+
+def projection_angle(dpsi: float, params: ControllerParams) -> float:
+    """zeta(dpsi) >= 0 [rad] (Eq:Finalcapparameters with S_c from Eq:FinalformulaguessSc).
+
+    S_c = R_v^2 |dpsi| (Gauss-Bonnet, Eq:Gauss-Bonnetbase), h_c = S_c / (2 pi R_v),
+    a_c = 2 sqrt(S_c/pi - h_c^2), zeta = 2 atan(a_c / (2 R_v)); dpsi clamped to [-pi/2, pi/2].
+    S_c/pi - h_c^2 = R_v^2 |dpsi|/pi (1 - |dpsi|/(4 pi)) is >= 0 for |dpsi| <= 4 pi, so inside
+    the domain it can only go negative by rounding; it is floored at 0 so the square root never
+    sees a negative number. zeta is unsigned, as in the paper; its sign (erratum E2) is applied
+    by ``assistive_command``. Maximum on the domain: zeta(pi/2) ~= 1.1687 rad. Non-finite dpsi
+    gives NaN.
+    """
+    if not math.isfinite(dpsi):
+        return _NAN
+    R_v = params.R_v
+    S_c = R_v * R_v * abs(_clamp_angle(dpsi))
+    h_c = S_c / (2.0 * math.pi * R_v)
+    a_c = 2.0 * math.sqrt(max(0.0, S_c / math.pi - h_c * h_c))
+    return 2.0 * math.atan(a_c / (2.0 * R_v))
+
+
+def rolling_rate(u_vu: float, v_prev: float, params: ControllerParams) -> float:
+    """delta = lambda_s / lambda_t [m/s] (Eq:Thedeltafunction), |v_prev| against v_c (E4).
+
+    lambda_s = u_vu while |v_prev| <= v_c, else u_vu exp(-(|v_prev| - v_c) / T), with
+    v_c = v_m (1 - sigma) and v_prev the vehicle speed of the previous step. delta has the sign
+    of u_vu. Non-finite arguments give NaN.
+    """
+    if not (math.isfinite(u_vu) and math.isfinite(v_prev)):
+        return _NAN
+    speed = abs(v_prev)
+    v_c = params.v_c
+    lambda_s = u_vu if speed <= v_c else u_vu * math.exp(-(speed - v_c) / params.T)
+    return lambda_s / params.lambda_t
+
+
+def command_from_projection(
+    u_vu: float, phi: float, zeta: float, v_prev: float, params: ControllerParams
+) -> Pair:
+    """u_c = (delta (1 + R_v gamma_s), delta alpha_s) for a given *signed* projection angle.
+
+    The body of ``assistive_command`` (Eq:Geoemtricocontrolvector, gamma_s = 1/R_i by
+    Eq:Thegammafunction, alpha_s = tan(zeta)/R_i by Eq:Alphageodesicarclength), exposed so the
+    controller layer can pass a smoothed zeta (linear zone near dpsi = 0). ``zeta`` is clamped
+    to [-zeta(pi/2), zeta(pi/2)], the range ``projection_angle`` can produce, so the bounds of
+    the paper hold for any argument. Non-finite arguments give (NaN, NaN).
+    """
+    if not (
+        math.isfinite(u_vu) and math.isfinite(phi) and math.isfinite(zeta) and math.isfinite(v_prev)
+    ):
+        return _NAN, _NAN
+    zeta_max = projection_angle(HALF_PI, params)
+    R_i = incircle_radius(phi, params)
+    gamma_s = 1.0 / R_i
+    alpha_s = math.tan(_clamp(zeta, -zeta_max, zeta_max)) / R_i
+    delta = rolling_rate(u_vu, v_prev, params)
+    return delta * (1.0 + params.R_v * gamma_s), delta * alpha_s
+
+
+def assistive_command(
+    u_vu: float, phi: float, dpsi: float, v_prev: float, params: ControllerParams
+) -> Pair:
+    """(u_v_c [m/s], u_omega_c [rad/s]) of Eq:Geoemtricocontrolvector (Prop. 2).
+
+    u_v_c = delta (1 + R_v gamma_s), u_omega_c = delta alpha_s, with gamma_s = 1/R_i(phi)
+    (Eq:Thegammafunction, EQ:HeightQCO), alpha_s = sign(dpsi) tan(zeta(dpsi)) / R_i(phi)
+    (Eq:Alphageodesicarclength, erratum E2) and delta = rolling_rate(u_vu, v_prev)
+    (Eq:Thedeltafunction). ``phi`` is the stick angle u'_psi,u, ``dpsi`` the heading difference
+    (both clamped to [-pi/2, pi/2]), ``u_vu`` the user's speed [m/s], ``v_prev`` the vehicle's
+    speed of the previous step [m/s]. Taken literally for u_vu < 0 (delta < 0, so u_omega_c
+    flips sign); the controller layer mirrors reverse instead. Non-finite gives (NaN, NaN).
+    """
+    if not math.isfinite(dpsi):
+        return _NAN, _NAN
+    zeta = projection_angle(dpsi, params)
+    return command_from_projection(u_vu, phi, zeta if dpsi >= 0.0 else -zeta, v_prev, params)
+
+
+def stability_bound_sq(u_vu: float, v_prev: float, params: ControllerParams) -> float:
+    """Upper bound on ||u_c||^2 [(m/s)^2 + (rad/s)^2]: erratum E5's corrected form of
+    Eq:TransformNewInqControllerStableBound.
+
+    delta^2 [(1 + mu_r)^2 + (mu_r tan(zeta(pi/2)) / R_v)^2], from R_i >= R_v/mu_r (so
+    R_v gamma_s <= mu_r and |alpha_s| <= tan(zeta_max) mu_r / R_v) and zeta <= zeta(pi/2).
+    The paper's form takes gamma_s at max R_i, its minimum, and so does not bound u_c.
+    (Like the paper, ||u_c||^2 adds m/s and rad/s as plain numbers.) Non-finite gives NaN.
+    """
+    delta = rolling_rate(u_vu, v_prev, params)
+    tan_zeta_max = math.tan(projection_angle(HALF_PI, params))
+    lin = 1.0 + params.mu_r
+    ang = params.mu_r * tan_zeta_max / params.R_v
+    return delta * delta * (lin * lin + ang * ang)
+
+
+def _blend1(u: float, c: float, n: float) -> float:
+    if not (math.isfinite(u) and math.isfinite(c) and math.isfinite(n)) or n < 1.0:
+        return _NAN
+    if n == 1.0:
+        return u
+    mixed = u / n + (1.0 - 1.0 / n) * c
+    # Mathematically a convex combination; the clamp only removes rounding outside [u, c].
+    return _clamp(mixed, min(u, c), max(u, c))
+
+
+@overload
+def blend(u_user: Command, u_ctrl: Command | Pair, n: float) -> Command: ...
+@overload
+def blend(u_user: Pair, u_ctrl: Command | Pair, n: float) -> Pair: ...
+def blend(u_user: Command | Pair, u_ctrl: Command | Pair, n: float) -> Command | Pair:
+    """Shared control u = (1/n) [u_u + (n - 1) u_c] (Eq:theControllerMainDefi), componentwise.
+
+    ``u_user`` and ``u_ctrl`` are each a ``Command`` or a ``(v_mps, omega_radps)`` tuple; the
+    result has the type of ``u_user``. n = 1 returns ``u_user``'s values unchanged; every result
+    lies between the user's and the controller's value in each component (the rounding of the
+    formula is clamped away). n < 1, or any non-finite value, gives NaN components (never an
+    exception; the controller layer turns that into a fault).
+    """
+    uv, uw = (u_user.v_mps, u_user.omega_radps) if isinstance(u_user, Command) else u_user
+    cv, cw = (u_ctrl.v_mps, u_ctrl.omega_radps) if isinstance(u_ctrl, Command) else u_ctrl
+    v, w = _blend1(uv, cv, n), _blend1(uw, cw, n)
+    if isinstance(u_user, Command):
+        return Command(v, w)
+    return v, w
+
+
+# --------------------------------------------------------------------------------------------
+# Layer 2: the controller step
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerConfig:
+    """The controller layer around the paper's law: stick mapping, heading hold, smoothing.
+
+    Defaults are the project's default configuration (``DEFAULT_CONFIG``); ``PAPER_CONFIG``
+    turns heading hold and the zeta linear zone off so the law is the paper's exactly.
+    """
+
+    v_max_mps: float = param(
+        6.0 / 3.6,
+        unit="m/s",
+        lo=0.1,
+        hi=4.0,
+        doc="user-only forward speed at Forward = +1 (WHILL: 6 km/h)",
+    )
+    v_rev_max_mps: float = param(
+        2.0 / 3.6,
+        unit="m/s",
+        lo=0.0,
+        hi=2.0,
+        doc="user-only reverse speed at Forward = -1 (WHILL: 2 km/h)",
+    )
+    omega_max_radps: float = param(
+        1.5, unit="rad/s", lo=0.1, hi=3.0, doc="user-only yaw rate at |Side| = 1"
+    )
+    stick_deadband: float = param(
+        0.08,
+        unit="1",
+        lo=0.0,
+        hi=0.5,
+        doc="radial stick deadband: hypot(Forward, Side) <= this is neutral (controlled stop)",
+    )
+    heading_hold: bool = param(
+        True, doc="latch the heading while the stick is held straight (off in the paper preset)"
+    )
+    hold_deadband_rad: float = param(
+        0.087,
+        unit="rad",
+        lo=0.0,
+        hi=0.35,
+        doc="stick angle within this of straight ahead (or back) counts as straight",
+    )
+    hold_max_error_rad: float = param(
+        0.35,
+        unit="rad",
+        lo=0.0,
+        hi=HALF_PI,
+        doc="largest heading error heading hold corrects; the latch is dragged beyond it",
+    )
+    zeta_linear_zone_rad: float = param(
+        0.05,
+        unit="rad",
+        lo=0.0,
+        hi=0.5,
+        doc="|dpsi| below this uses the chord of zeta (no infinite slope); 0 = paper exactly",
+    )
+    spin_blend_start_rad: float = param(
+        1.309,
+        unit="rad",
+        lo=0.5,
+        hi=1.5,
+        doc="stick angle from which the blend fades to the user alone (spin on the spot)",
+    )
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+DEFAULT_CONFIG = ControllerConfig()
+PAPER_CONFIG = ControllerConfig(heading_hold=False, zeta_linear_zone_rad=0.0)
+
+
+@functools.lru_cache(maxsize=16)
+def without_heading_hold(cfg: ControllerConfig) -> ControllerConfig:
+    """``dataclasses.replace(cfg, heading_hold=False)`` (validated), built once per ``cfg``:
+    the tick's configuration while the gyro is not trusted."""
+    return cfg if not cfg.heading_hold else dataclasses.replace(cfg, heading_hold=False)
+
+
+CONFIGS: dict[str, ControllerConfig] = {"paper": PAPER_CONFIG, "default": DEFAULT_CONFIG}
+
+
+def preset(name: str) -> tuple[ControllerParams, ControllerConfig]:
+    """The (params, config) pair of a named preset: ``"paper"`` or ``"default"`` (KeyError else)."""
+    return PRESETS[name], CONFIGS[name]
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerState:
+    """What the step carries between ticks.
+
+    ``psi_ref_rad``: the latched heading-hold reference (None while not holding);
+    ``last_valid``: the last finite blended command, the starting point of a controlled stop.
+    """
+
+    psi_ref_rad: float | None = None
+    last_valid: Command = STOP
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerOutput:
+    """One step's result.
+
+    ``command`` is the blended target before the safety gate (STOP when ``neutral`` or
+    ``fault``: the caller then runs a controlled stop, from ``state.last_valid``). ``user``
+    is the user-only command, ``assist`` the controller's u_c (STOP when not evaluated).
+    ``phi_rad``/``dpsi_rad`` are the stick angle and heading difference used, ``n_eff`` the
+    reliance actually applied (n, reduced in the spin wedge; 1 when assistance is off),
+    ``holding`` whether heading hold is latched, ``fault_reason`` empty unless ``fault``.
+    """
+
+    command: Command
+    state: ControllerState
+    user: Command
+    assist: Command
+    neutral: bool
+    fault: bool
+    phi_rad: float
+    dpsi_rad: float
+    n_eff: float
+    holding: bool
+    fault_reason: str = ""
+
+
+def stick_angle_rad(forward: float, side: float) -> float:
+    """u'_psi,u = atan2(-Side, |Forward|) in [-pi/2, pi/2], positive to the left (choice 4).
+
+    Reverse is mirrored onto the forward half (|Forward|), never extrapolated past pi/2.
+    """
+    return math.atan2(-side, abs(forward))
+
+
+def user_only_command(forward: float, side: float, cfg: ControllerConfig) -> Command:
+    """u_u = c u'_u (choice 4): v = v_max Forward (v_rev_max when Forward < 0),
+    omega = omega_max (-Side). Inputs are clamped to [-1, 1]."""
+    f = _clamp(forward, -1.0, 1.0)
+    s = _clamp(side, -1.0, 1.0)
+    v = (cfg.v_max_mps if f >= 0.0 else cfg.v_rev_max_mps) * f
+    return Command(v, cfg.omega_max_radps * -s)
+
+
+def smoothed_projection_angle(dpsi: float, params: ControllerParams, zone_rad: float) -> float:
+    """Signed zeta with the linear zone: zeta(d0) |dpsi| / d0 for |dpsi| < d0 = ``zone_rad``,
+    else zeta(dpsi); the sign of dpsi (E2). zone_rad = 0 is the paper's zeta."""
+    if not math.isfinite(dpsi):
+        return _NAN
+    mag = abs(dpsi)
+    if mag < zone_rad:
+        zeta = projection_angle(zone_rad, params) * mag / zone_rad
+    else:
+        zeta = projection_angle(dpsi, params)
+    return zeta if dpsi >= 0.0 else -zeta
+
+
+def spin_weight(phi: float, cfg: ControllerConfig) -> float:
+    """s in [0, 1]: 0 below ``spin_blend_start_rad``, smoothstep up to 1 at |phi| = pi/2."""
+    start = cfg.spin_blend_start_rad
+    x = _clamp((abs(phi) - start) / (HALF_PI - start), 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _stopped(
+    state: ControllerState, *, fault: bool, reason: str = "", user: Command = STOP
+) -> ControllerOutput:
+    return ControllerOutput(  # positional, in field order (tests/core/test_perf_fields.py)
+        STOP,  # command
+        ControllerState(None, state.last_valid),  # state
+        user,  # user
+        STOP,  # assist
+        not fault,  # neutral
+        fault,  # fault
+        0.0,  # phi_rad
+        0.0,  # dpsi_rad
+        1.0,  # n_eff
+        False,  # holding
+        reason,  # fault_reason
+    )
+
+
+def controller_step(
+    forward: float,
+    side: float,
+    speed_mps: float,
+    yaw_rad: float,
+    state: ControllerState,
+    params: ControllerParams,
+    cfg: ControllerConfig,
+    assist: bool,
+) -> ControllerOutput:
+    """One control tick: stick -> user-only command, controller u_c, blended target.
+
+    ``forward``/``side``: stick deflections (Forward +1 full forward, Side +1 full right),
+    clamped to [-1, 1]; ``speed_mps``: measured speed v_v(t-1); ``yaw_rad``: estimated heading
+    psi(t); ``assist``: the controller is engaged (False: the user-only command exactly).
+    Never raises; a non-finite input (or, defensively, a non-finite result) gives
+    ``fault=True`` and the STOP target; a stick inside the radial deadband gives
+    ``neutral=True`` and the STOP target. See the module docstring for the choices.
+    """
+    isfinite = math.isfinite
+    psi_ref = state.psi_ref_rad
+    if not (
+        isfinite(forward)
+        and isfinite(side)
+        and isfinite(speed_mps)
+        and isfinite(yaw_rad)
+        and (psi_ref is None or isfinite(psi_ref))
+    ):
+        inputs = {"forward": forward, "side": side, "speed_mps": speed_mps, "yaw_rad": yaw_rad}
+        bad = [name for name, value in inputs.items() if not isfinite(value)]
+        if psi_ref is not None and not isfinite(psi_ref):
+            bad.append("state.psi_ref_rad")
+        return _stopped(state, fault=True, reason="non-finite input: " + ", ".join(bad))
+    try:
+        return _step(forward, side, speed_mps, yaw_rad, state, params, cfg, assist)
+    except (ArithmeticError, ValueError) as exc:  # pragma: no cover - defensive last line
+        return _stopped(state, fault=True, reason=f"internal: {exc!r}")
+
+
+def _step(
+    forward: float,
+    side: float,
+    speed_mps: float,
+    yaw_rad: float,
+    state: ControllerState,
+    params: ControllerParams,
+    cfg: ControllerConfig,
+    assist: bool,
+) -> ControllerOutput:
+    f = _clamp(forward, -1.0, 1.0)
+    s = _clamp(side, -1.0, 1.0)
+    if math.hypot(f, s) <= cfg.stick_deadband:
+        return _stopped(state, fault=False)
+
+    user = user_only_command(f, s, cfg)
+    phi = stick_angle_rad(f, s)
+    if not assist:
+        return ControllerOutput(  # positional, in field order (tests/core/test_perf_fields.py)
+            user,  # command
+            ControllerState(None, user),  # state
+            user,  # user
+            STOP,  # assist
+            False,  # neutral
+            False,  # fault
+            phi,  # phi_rad
+            phi,  # dpsi_rad
+            1.0,  # n_eff
+            False,  # holding
+        )
+
+    # Heading reference (choice 1): psi_ref = psi + phi, so dpsi = phi, unless heading hold
+    # has latched psi_ref while the stick is held straight.
+    psi_ref: float | None = None
+    dpsi = phi
+    if cfg.heading_hold and abs(phi) <= cfg.hold_deadband_rad:
+        latched = wrap_angle_rad(yaw_rad if state.psi_ref_rad is None else state.psi_ref_rad)
+        err = wrap_angle_rad(latched - yaw_rad)
+        limit = cfg.hold_max_error_rad
+        dpsi = _clamp(err, -limit, limit)
+        psi_ref = latched if dpsi == err else wrap_angle_rad(yaw_rad + dpsi)
+
+    zeta = smoothed_projection_angle(dpsi, params, cfg.zeta_linear_zone_rad)
+    speed_mag_mps = abs(user.v_mps)
+    v_c_mag, omega_c = command_from_projection(speed_mag_mps, phi, zeta, speed_mps, params)
+    assist_cmd = Command(math.copysign(v_c_mag, user.v_mps), omega_c)
+
+    n_eff = 1.0 + (params.n - 1.0) * (1.0 - spin_weight(phi, cfg))
+    command = blend(user, assist_cmd, n_eff)
+    if not command.is_finite():
+        return _stopped(state, fault=True, reason="non-finite command", user=user)
+    return ControllerOutput(  # positional, in field order (tests/core/test_perf_fields.py)
+        command,  # command
+        ControllerState(psi_ref, command),  # state
+        user,  # user
+        assist_cmd,  # assist
+        False,  # neutral
+        False,  # fault
+        phi,  # phi_rad
+        dpsi,  # dpsi_rad
+        n_eff,  # n_eff
+        psi_ref is not None,  # holding
+    )

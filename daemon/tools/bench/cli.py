@@ -1,0 +1,43 @@
+"""``wheelassist bench [--quick] [--out FILE.json]``: the benchmark suite of
+``daemon/tools/bench/``.
+
+Measures wheelassist against the naive python-can + cantools baseline in one run on this
+machine and writes one flat JSON object (keys documented in docs/bench.md), plus a PNG of
+the scaling figure next to it. Benchmarks report; the exit status is 0 whenever every figure
+was produced, 1 when the suite could not run (``daemon/tools/bench/`` missing, a run failed);
+``--out`` is
+checked (directory, ``.json``) by the parser before anything runs (``daemon.cliargs``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from daemon.exitcodes import ExitCode
+
+
+def main(args: argparse.Namespace) -> int:
+    from daemon.tools.bench.run import run, summary_lines
+
+    out_path = Path(args.out)
+
+    def log(line: str) -> None:
+        print(f"wheelassist bench: {line}", file=sys.stderr, flush=True)
+
+    try:
+        results = run(bool(args.quick), out_path, log=log)
+    except (RuntimeError, OSError, subprocess.SubprocessError) as exc:
+        print(f"wheelassist: bench: {exc}", file=sys.stderr)
+        return ExitCode.FAILURE
+    try:
+        out_path.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    except OSError as exc:
+        print(f"wheelassist: bench: cannot write {out_path}: {exc}", file=sys.stderr)
+        return ExitCode.FAILURE
+    print("\n".join(summary_lines(results)))
+    print(f"\nwrote {out_path} ({results['bench.duration_s']:.0f} s)")
+    return ExitCode.OK

@@ -1,0 +1,1 @@
+"""The paper's evaluation: drives with and without assistance, their metrics, tables and plots."""

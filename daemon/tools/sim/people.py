@@ -1,0 +1,346 @@
+"""A human-like joystick driver for the evaluation (``wheelassist evaluate``).
+
+``RouteFollower`` (joystick.py) is an ideal, instant, noiseless pure-pursuit user: good for
+testing the daemon, useless for judging an *assistive* controller, whose whole point is to
+help people with what people get wrong. ``HumanDriver`` adds the four things a person adds,
+each a documented parameter of :class:`HumanDriverParams`:
+
+1. **Reaction delay** (``reaction_delay_s``, 0.25 s): a delay line on what the driver
+   perceives. Every decision is taken on the chair's pose as it was that long ago; speed and
+   yaw rate are perceived from the delayed poses (optical flow, not a speedometer).
+2. **Neuromuscular lag** (``stick_lag_s``, 0.12 s): the hand moves the stick towards the
+   intended deflection through a first-order lag, per axis.
+3. **Noise** (``stick_noise_std``, ``stick_noise_tau_s``): a seeded Ornstein-Uhlenbeck
+   tremor on each axis of the intended deflection, its statistics independent of the sampling
+   period.
+4. **Over-correction at speed** (``overcorrection_per_mps``): the steering gain grows with the
+   perceived speed, K(v) = ``side_per_rad`` (1 + ``overcorrection_per_mps`` v). Fast driving
+   makes people steer harder for the same bearing error (the error grows faster, so it feels
+   bigger); with the delay and the lag that is what makes the user-only chair weave at high
+   v_m, as the paper's trajectories without the controller do.
+
+The driver aims the stick at a look-ahead point on the route (``lookahead_base_m`` plus
+``lookahead_time_s`` of travel at the perceived speed) and controls speed by what they see:
+they know that a full forward stick means the run's maximum velocity v_m (they were told),
+plan a comfortable speed for each point of the route (no faster than ``cruise_fraction``
+v_m, bends at the speed that keeps ``comfort_lateral_mps2`` of lateral acceleration,
+braking into them at ``comfort_decel_mps2``) and deflect forward by that plan plus a
+feedback on the perceived speed error (``speed_gain_per_mps``). Coming into a sharp corner
+too fast, the feedback pulls the stick right back: the paper's "user effort". Large bearing
+errors fade the forward deflection (turning nearly on the spot), and the stick is a real
+joystick: its deflection lies within the unit circle.
+
+It knows nothing about the daemon or its controller: only the route, v_m and the pose it
+sees. When the chair stops answering (a fault stop: stick deflected, the chair not moving for
+``release_after_s``) the driver lets go to neutral for ``release_s`` and tries again; at
+power-up the stick stays neutral for ``start_delay_s`` (the daemon's start-up rule). Seeded
+through the ``numpy.random.Generator`` it is given, so a run repeats exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from daemon.core.params import param
+from daemon.tools.sim.routes import (
+    LetGo,
+    Route,
+    RouteGeometry,
+    RouteProgress,
+    finish_radius_param,
+    release_after_param,
+    release_param,
+    search_window_param,
+    side_per_rad_param,
+    start_delay_param,
+    stop_bearing_param,
+)
+from drivers.whill_sim.stick import JoystickSample, PoseLike
+
+NEUTRAL_SAMPLE = JoystickSample(0.0, 0.0, 0)
+
+
+@dataclass(frozen=True, slots=True)
+class HumanDriverParams:
+    """The simulated person's habits (the daemon never sees these)."""
+
+    v_m_mps: float = param(
+        6.0 / 3.6,
+        unit="m/s",
+        lo=0.1,
+        hi=10.0,
+        doc="the run's maximum velocity v_m, as the driver was told: full forward means v_m",
+    )
+    cruise_fraction: float = param(
+        1.0, lo=0.1, hi=1.0, doc="share of v_m the driver aims for on a straight"
+    )
+    reaction_delay_s: float = param(
+        0.25, unit="s", lo=0.0, hi=1.0, doc="delay between seeing the chair's pose and acting"
+    )
+    stick_lag_s: float = param(
+        0.12, unit="s", lo=0.01, hi=1.0, doc="neuromuscular first-order time constant per axis"
+    )
+    stick_noise_std: float = param(
+        0.04, lo=0.0, hi=0.5, doc="stationary std of the tremor on each stick axis"
+    )
+    stick_noise_tau_s: float = param(
+        0.2, unit="s", lo=0.01, hi=5.0, doc="correlation time of the tremor (Ornstein-Uhlenbeck)"
+    )
+    lookahead_base_m: float = param(
+        1.0, unit="m", lo=0.2, hi=10.0, doc="look-ahead distance along the route at standstill"
+    )
+    lookahead_time_s: float = param(
+        0.6, unit="s", lo=0.0, hi=5.0, doc="look-ahead grows by this much travel time at speed"
+    )
+    side_per_rad: float = side_per_rad_param(1.0)
+    overcorrection_per_mps: float = param(
+        0.35,
+        unit="s/m",
+        lo=0.0,
+        hi=5.0,
+        doc="steering gain growth with perceived speed: K(v) = side_per_rad (1 + this v)",
+    )
+    stop_bearing_rad: float = stop_bearing_param(1.3)
+    comfort_lateral_mps2: float = param(
+        1.2,
+        unit="m/s^2",
+        lo=0.1,
+        hi=10.0,
+        doc="lateral acceleration the driver plans to take a bend at",
+    )
+    comfort_decel_mps2: float = param(
+        0.8, unit="m/s^2", lo=0.1, hi=5.0, doc="deceleration the driver plans to brake into a bend"
+    )
+    corner_window_m: float = param(
+        1.0,
+        unit="m",
+        lo=0.1,
+        hi=10.0,
+        doc="route length over which a bend's heading change is judged (a square corner "
+        "reads as a bend of this length)",
+    )
+    min_plan_speed_mps: float = param(
+        0.4, unit="m/s", lo=0.05, hi=3.0, doc="slowest speed the driver plans anywhere"
+    )
+    speed_preview_s: float = param(
+        0.8, unit="s", lo=0.0, hi=5.0, doc="the speed plan is read this far ahead of the driver"
+    )
+    speed_gain_per_mps: float = param(
+        0.8,
+        unit="s/m",
+        lo=0.0,
+        hi=10.0,
+        doc="forward deflection added per m/s the perceived speed is below the plan",
+    )
+    speed_window_s: float = param(
+        0.1, unit="s", lo=0.02, hi=1.0, doc="span of delayed poses the speed is perceived from"
+    )
+    finish_radius_m: float = finish_radius_param(0.4)
+    search_window_m: float = search_window_param()
+    start_delay_s: float = start_delay_param()
+    release_after_s: float = release_after_param()
+    release_s: float = release_param()
+
+
+@dataclass(frozen=True, slots=True)
+class _Seen:
+    t_us: int
+    x_m: float
+    y_m: float
+    psi_rad: float
+
+
+class RoutePlan(RouteGeometry):
+    """The route as the driver knows it: arc length, look-ahead points, and a speed plan.
+
+    The speed plan is the classic driver-model profile on a 5 cm arc-length grid: the
+    curvature of each point is judged as the heading change over ``corner_window_m`` centred
+    on it, the bend speed is sqrt(a_lat / kappa), capped at the cruise speed, and a backward
+    pass limits it to what braking at ``comfort_decel_mps2`` reaches, ending at
+    ``min_plan_speed_mps``.
+    """
+
+    GRID_M = 0.05
+
+    def __init__(self, route: Route, params: HumanDriverParams) -> None:
+        super().__init__(route)
+        self._p = params
+        self.grid_s, self.plan_mps = self._speed_plan()
+
+    def planned_speed_mps(self, s_m: float) -> float:
+        return float(np.interp(s_m, self.grid_s, self.plan_mps))
+
+    def _speed_plan(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        p = self._p
+        n = max(2, math.ceil(self.length_m / self.GRID_M) + 1)
+        s = np.linspace(0.0, self.length_m, n)
+        # Heading of the segment each grid point lies on, unwrapped along the route.
+        seg_heading = np.unwrap(np.arctan2(self.seg[:, 1], self.seg[:, 0]))
+        idx = np.clip(np.searchsorted(self.s_start, s, side="right") - 1, 0, len(self.seg) - 1)
+        heading = seg_heading[idx]
+        half = p.corner_window_m / 2.0
+        ahead = np.interp(s + half, s, heading)
+        behind = np.interp(s - half, s, heading)
+        kappa = np.abs(ahead - behind) / p.corner_window_m
+        cruise = p.cruise_fraction * p.v_m_mps
+        with np.errstate(divide="ignore"):
+            bend = np.sqrt(p.comfort_lateral_mps2 / np.maximum(kappa, 1e-9))
+        v = np.maximum(np.minimum(cruise, bend), min(p.min_plan_speed_mps, cruise))
+        v[-1] = min(p.min_plan_speed_mps, cruise)
+        ds = np.diff(s)
+        for i in range(n - 2, -1, -1):
+            v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + 2.0 * p.comfort_decel_mps2 * ds[i]))
+        return s, v
+
+
+class HumanDriver:
+    """A person steering the joystick along ``route`` (a ``JoystickSource``; see module doc)."""
+
+    def __init__(
+        self,
+        route: Route,
+        params: HumanDriverParams | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        self._p = params if params is not None else HumanDriverParams()
+        self._plan = RoutePlan(route, self._p)
+        self._route = RouteProgress(self._plan, self._p)
+        self._hand = LetGo(self._p)
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self._seen: deque[_Seen] = deque()
+        self._stick = [0.0, 0.0]  # (forward, side) as the hand holds it
+        self._noise = [0.0, 0.0]
+        self._last_t_us: int | None = None
+        self.perceived_speed_mps = 0.0
+        self.intended = (0.0, 0.0)
+
+    @property
+    def params(self) -> HumanDriverParams:
+        return self._p
+
+    @property
+    def finished(self) -> bool:
+        return self._route.finished
+
+    @property
+    def progress_m(self) -> float:
+        return self._route.progress_m
+
+    @property
+    def length_m(self) -> float:
+        return self._plan.length_m
+
+    @property
+    def plan(self) -> RoutePlan:
+        return self._plan
+
+    @property
+    def releases(self) -> int:
+        """How many times the driver let go of a stick the chair did not answer."""
+        return self._hand.releases
+
+    # ------------------------------------------------------------------ perception
+
+    def _perceive(self, t_us: int, truth: PoseLike) -> tuple[_Seen, float, float] | None:
+        """The delayed pose, and the speed and yaw rate seen from delayed poses."""
+        x, y, psi = truth.x_m, truth.y_m, truth.psi_rad
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(psi)):
+            return None  # nothing sensible to see this instant; the delay line keeps the rest
+        seen = self._seen
+        seen.append(_Seen(t_us, x, y, psi))
+        delay_us = round(self._p.reaction_delay_s * 1e6)
+        window_us = round(self._p.speed_window_s * 1e6)
+        keep_from_us = t_us - delay_us - 2 * window_us
+        while len(seen) > 2 and seen[1].t_us <= keep_from_us:
+            seen.popleft()
+        now = self._at_or_before(t_us - delay_us)
+        before = self._at_or_before(now.t_us - window_us)
+        dt_s = (now.t_us - before.t_us) * 1e-6
+        if dt_s <= 0.0:
+            return now, 0.0, 0.0
+        along = (now.x_m - before.x_m) * math.cos(now.psi_rad) + (now.y_m - before.y_m) * math.sin(
+            now.psi_rad
+        )
+        return now, along / dt_s, (now.psi_rad - before.psi_rad) / dt_s
+
+    def _at_or_before(self, t_us: int) -> _Seen:
+        chosen = self._seen[0]
+        for item in self._seen:
+            if item.t_us > t_us:
+                break
+            chosen = item
+        return chosen
+
+    # ------------------------------------------------------------------ deciding
+
+    def _intent(self, seen: _Seen, speed_mps: float) -> tuple[float, float]:
+        """The deflection the driver means to hold, from what they saw."""
+        p, plan, route = self._p, self._plan, self._route
+        if route.update(seen.x_m, seen.y_m):
+            return 0.0, 0.0
+        speed = max(0.0, speed_mps)
+        look_m = p.lookahead_base_m + p.lookahead_time_s * speed
+        bearing = route.bearing_rad(seen.x_m, seen.y_m, seen.psi_rad, look_m)
+        gain = p.side_per_rad * (1.0 + p.overcorrection_per_mps * speed)
+        side = -gain * bearing
+        v_plan = plan.planned_speed_mps(route.progress_m + p.speed_preview_s * speed)
+        forward = v_plan / p.v_m_mps + p.speed_gain_per_mps * (v_plan - speed_mps)
+        forward = min(1.0, max(0.0, forward))
+        forward *= max(0.0, 1.0 - abs(bearing) / p.stop_bearing_rad)
+        return forward, side
+
+    def _driving(self, t_us: int, speed_mps: float, yaw_rate_radps: float) -> bool:
+        """False while the driver holds neutral (``LetGo``); a finished driver has nothing
+        more to ask of the chair, so its stopping is no reason to let go."""
+        deflected = math.hypot(*self._stick) > 0.3 and not self._route.finished
+        moving = abs(speed_mps) > 0.03 or abs(yaw_rate_radps) > 0.05
+        return self._hand.driving(t_us, deflected=deflected, moving=moving)
+
+    # ------------------------------------------------------------------ acting
+
+    def sample(self, t_us: int, truth: PoseLike) -> JoystickSample:
+        dt_s = 0.0 if self._last_t_us is None else max(0.0, (t_us - self._last_t_us) * 1e-6)
+        self._last_t_us = t_us
+        perceived = self._perceive(t_us, truth)
+        if perceived is None:
+            seen, speed, yaw_rate = None, self.perceived_speed_mps, 0.0
+        else:
+            seen, speed, yaw_rate = perceived
+        self.perceived_speed_mps = speed
+        if not self._driving(t_us, speed, yaw_rate):
+            # A released stick springs back to centre at once; the hand is off it (no tremor).
+            self._stick = [0.0, 0.0]
+            self._noise = [0.0, 0.0]
+            self.intended = (0.0, 0.0)
+            return NEUTRAL_SAMPLE
+        if seen is not None:
+            self.intended = self._intent(seen, speed)
+        if self._route.finished:
+            self._stick = [0.0, 0.0]
+            return NEUTRAL_SAMPLE
+        p = self._p
+        target = [self.intended[0], self.intended[1]]
+        if p.stick_noise_std > 0.0 and dt_s > 0.0:
+            decay = math.exp(-dt_s / p.stick_noise_tau_s)
+            kick = p.stick_noise_std * math.sqrt(1.0 - decay * decay)
+            shocks = self._rng.standard_normal(2)
+            for k in range(2):
+                self._noise[k] = self._noise[k] * decay + kick * float(shocks[k])
+                target[k] += self._noise[k]
+        radius = math.hypot(target[0], target[1])
+        if radius > 1.0:  # the joystick's circular gate
+            target = [target[0] / radius, target[1] / radius]
+        follow = 1.0 - math.exp(-dt_s / p.stick_lag_s)
+        for k in range(2):
+            self._stick[k] += (target[k] - self._stick[k]) * follow
+        forward = min(1.0, max(-1.0, self._stick[0]))
+        side = min(1.0, max(-1.0, self._stick[1]))
+        return JoystickSample(forward, side, 0)
+
+
+__all__ = ["HumanDriver", "HumanDriverParams", "RoutePlan"]

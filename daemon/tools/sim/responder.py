@@ -1,0 +1,424 @@
+"""The simulated WHILL in real time on a real bus: the ``wheelassist responder`` subcommand.
+
+``run_responder`` puts a ``WhillNode`` on any python-can bus (vcan0 or can0 through SocketCAN,
+``virtual`` in tests). Node time is the monotonic clock shifted so that the run starts at the
+node's current time, so a node built at ``t0_us = 0`` starts at 0 whenever the run begins.
+
+- Frames are read by ``AsyncFrameSource`` (a reader thread; every read has a timeout, every
+  failure comes back as a ``BusError``) and handed to ``node.on_frame`` with their read time.
+- ``node.poll`` runs at each ``node.next_due_us()``; the due times are points of the node's
+  fixed grid, so lateness of one wake-up (asyncio's timer resolution, a busy machine) never
+  accumulates into drift. Frames go out through ``FrameSender`` (send failures are counted,
+  never raised); how late each burst went out is measured.
+- The run ends after ``duration_s``, when ``stop`` is set (SIGTERM/SIGINT in ``main``), or when
+  the bus is closed under it; it then returns a ``ResponderSummary``.
+
+``main`` is ``wheelassist responder``. Exit codes (``daemon.exitcodes.ExitCode``): 0 ended by
+duration or signal, 1 the bus failed during the run, the run crashed (one line, no traceback)
+or the summary could not be written, 2 usage or configuration error, 3 the bus could not be
+opened.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import csv
+import dataclasses
+import json
+import logging
+import math
+import signal
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from daemon.cliargs import MAX_DURATION_S
+from daemon.config.loader import ConfigError
+from daemon.exitcodes import ExitCode
+from daemon.tools.sim.routes import RouteFollower, ScriptedJoystick, spiral_route, viviani_route
+from drivers.can.bus import (
+    AsyncFrameSource,
+    BusConfig,
+    BusError,
+    BusErrorKind,
+    BusOpenError,
+    FrameSender,
+    monotonic_us,
+    open_bus,
+)
+from drivers.can.codec import Codec
+from drivers.whill_sim.model import WhillModel, WhillParams
+from drivers.whill_sim.node import COMMAND_MESSAGE, SafeStateEvent, WhillNode
+from drivers.whill_sim.stick import NEUTRAL, JoystickSample, JoystickSource, PoseLike
+
+LOG = logging.getLogger(__name__)
+
+MAX_WAIT_S = 0.05
+"""Longest single wait for a frame: bounds how soon a set ``stop`` is noticed."""
+
+
+@dataclass(frozen=True, slots=True)
+class SafeStateSummary:
+    """A SafeState entry, in seconds from the start of the run."""
+
+    reason: str
+    at_s: float
+    """When the chair entered SafeState (for a command timeout: when the timeout fired)."""
+    last_command_at_s: float | None
+    """The last valid WheelCommand before a command timeout."""
+    standstill_at_s: float | None
+    stop_time_s: float | None
+    """Entry to standstill."""
+    cleared_at_s: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class ResponderSummary:
+    """What a responder run did; ``as_dict`` is the ``--summary-json`` document."""
+
+    ended_by: str
+    """``duration``, ``stop`` (signal) or ``bus-closed``."""
+    duration_s: float
+    distance_m: float
+    max_speed_mps: float
+    final_x_m: float
+    final_y_m: float
+    final_psi_rad: float
+    final_safe_state: bool
+    safe_state_events: tuple[SafeStateSummary, ...]
+    commands_accepted: int
+    commands_rejected: dict[str, int]
+    """By reject reason; only reasons that occurred."""
+    frames_received: int
+    frames_ignored: int
+    frames_sent: dict[str, int]
+    """Per message: frames the bus took (failed sends not counted)."""
+    send_failures: int
+    bus_errors: dict[str, int]
+    """By kind; only kinds that occurred."""
+    missed_slots: int
+    max_send_late_ms: float
+    """Latest burst against its due time."""
+    mean_send_late_ms: float
+
+    @property
+    def timeouts(self) -> tuple[SafeStateSummary, ...]:
+        return tuple(e for e in self.safe_state_events if e.reason == "command-timeout")
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _reason_name(event: SafeStateEvent) -> str:
+    return event.reason.name.lower().replace("_", "-")
+
+
+def _summarise_event(event: SafeStateEvent, start_us: int) -> SafeStateSummary:
+    def rel(t_us: int | None) -> float | None:
+        return None if t_us is None else (t_us - start_us) / 1e6
+
+    stop_us = event.stop_time_us
+    return SafeStateSummary(
+        reason=_reason_name(event),
+        at_s=(event.entered_us - start_us) / 1e6,
+        last_command_at_s=rel(event.last_command_us),
+        standstill_at_s=rel(event.standstill_us),
+        stop_time_s=None if stop_us is None else stop_us / 1e6,
+        cleared_at_s=rel(event.cleared_us),
+    )
+
+
+@dataclass(slots=True)
+class _RunCounts:
+    frames_sent: dict[str, int]
+    send_late_max_us: int = 0
+    send_late_sum_us: int = 0
+    bursts: int = 0
+    frames_received: int = 0
+    bus_errors: dict[str, int] = dataclasses.field(default_factory=dict)
+
+
+async def run_responder(
+    bus: can.BusABC,
+    node: WhillNode,
+    *,
+    duration_s: float | None,
+    clock_us: Callable[[], int] = monotonic_us,
+    stop: asyncio.Event | None = None,
+    bus_config: BusConfig | None = None,
+) -> ResponderSummary:
+    """Run ``node`` on ``bus`` until ``duration_s`` (None: no limit) or ``stop`` is set.
+
+    ``bus_config`` supplies the reader's and sender's timeouts (``BusConfig()`` defaults).
+    The bus is not closed here. ValueError for a negative or non-finite ``duration_s``.
+    """
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s >= 0.0):
+        raise ValueError(f"duration_s must be finite and >= 0, got {duration_s!r}")
+    config = bus_config if bus_config is not None else BusConfig()
+    codec = node.codec
+    names_by_id = {layout.arbitration_id: name for name, layout in codec.layouts.items()}
+    counts = _RunCounts(frames_sent={name: 0 for name in node.stats.frames_sent})
+    sender = FrameSender.from_config(bus, config, clock_us=clock_us)
+    start_us = node.now_us
+    offset_us = clock_us() - start_us
+    end_us = None if duration_s is None else start_us + round(duration_s * 1e6)
+    ended_by = "duration"
+    async with AsyncFrameSource.from_config(bus, config, clock_us=clock_us) as source:
+        while True:
+            if stop is not None and stop.is_set():
+                ended_by = "stop"
+                break
+            now_us = clock_us() - offset_us
+            if end_us is not None and now_us >= end_us:
+                break
+            due_us = node.next_due_us()
+            if due_us <= now_us:
+                late_us = now_us - due_us
+                counts.bursts += 1
+                counts.send_late_sum_us += late_us
+                counts.send_late_max_us = max(counts.send_late_max_us, late_us)
+                for arbitration_id, data in node.poll(now_us):
+                    error = sender.send(arbitration_id, data, timestamp_us=now_us + offset_us)
+                    if error is None:
+                        name = names_by_id.get(arbitration_id)
+                        if name in counts.frames_sent:
+                            counts.frames_sent[name] += 1
+                    else:
+                        _count(counts.bus_errors, error.kind)
+                continue
+            wait_us = due_us - now_us
+            if end_us is not None:
+                wait_us = min(wait_us, end_us - now_us)
+            item = await source.read(min(wait_us / 1e6, MAX_WAIT_S))
+            if item is None:
+                continue
+            if isinstance(item, BusError):
+                _count(counts.bus_errors, item.kind)
+                if item.kind is BusErrorKind.CLOSED:
+                    LOG.error("responder: the bus closed: %s", item.detail)
+                    ended_by = "bus-closed"
+                    break
+                LOG.warning("responder: bus error %s: %s", item.kind, item.detail)
+                continue
+            counts.frames_received += 1
+            node.on_frame(
+                item.arbitration_id,
+                item.data,
+                item.t_us - offset_us,
+                is_extended=item.is_extended,
+                is_remote=item.is_remote,
+                is_error=item.is_error,
+            )
+    end_at_us = clock_us() - offset_us
+    node.step(end_at_us)
+    return _summary(node, counts, sender, start_us, end_at_us, ended_by)
+
+
+def _count(table: dict[str, int], kind: BusErrorKind) -> None:
+    table[str(kind)] = table.get(str(kind), 0) + 1
+
+
+def _summary(
+    node: WhillNode,
+    counts: _RunCounts,
+    sender: FrameSender,
+    start_us: int,
+    end_us: int,
+    ended_by: str,
+) -> ResponderSummary:
+    truth = node.model.truth()
+    stats = node.stats
+    return ResponderSummary(
+        ended_by=ended_by,
+        duration_s=(end_us - start_us) / 1e6,
+        distance_m=truth.distance_m,
+        max_speed_mps=node.max_speed_mps,
+        final_x_m=truth.x_m,
+        final_y_m=truth.y_m,
+        final_psi_rad=truth.psi_rad,
+        final_safe_state=truth.safe_state,
+        safe_state_events=tuple(
+            _summarise_event(e, start_us) for e in node.events if e.entered_us >= start_us
+        ),
+        commands_accepted=stats.commands_accepted,
+        commands_rejected={str(r): n for r, n in stats.commands_rejected.items() if n},
+        frames_received=counts.frames_received,
+        frames_ignored=stats.frames_ignored,
+        frames_sent=dict(counts.frames_sent),
+        send_failures=sender.stats.failed,
+        bus_errors=dict(counts.bus_errors),
+        missed_slots=stats.missed_slots,
+        max_send_late_ms=counts.send_late_max_us / 1000.0,
+        mean_send_late_ms=(
+            counts.send_late_sum_us / counts.bursts / 1000.0 if counts.bursts else 0.0
+        ),
+    )
+
+
+# ------------------------------------------------------------------------------ the CLI
+
+
+class _Neutral:
+    """``--route none``: the user never touches the stick."""
+
+    def sample(self, t_us: int, truth: PoseLike) -> JoystickSample:
+        return NEUTRAL
+
+
+def load_script_csv(path: str | Path) -> ScriptedJoystick:
+    """A stick trace from CSV with the header ``t_s,forward,side`` (``,buttons`` optional).
+
+    ConfigError for an unreadable file, another header, or a row ScriptedJoystick refuses.
+    """
+    try:
+        with open(path, newline="", encoding="utf-8") as handle:
+            rows = list(csv.reader(handle))
+    except OSError as exc:
+        raise ConfigError([f"--script {path}: cannot read ({exc.strerror})"]) from None
+    header = [h.strip() for h in rows[0]] if rows else []
+    if header not in (["t_s", "forward", "side"], ["t_s", "forward", "side", "buttons"]):
+        raise ConfigError([f"--script {path}: expected the header t_s,forward,side[,buttons]"])
+    trace: list[list[float]] = []
+    for line_no, row in enumerate(rows[1:], start=2):
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        if len(row) != len(header):
+            raise ConfigError([f"--script {path}:{line_no}: expected {len(header)} columns"])
+        try:
+            trace.append([float(cell) for cell in row])
+        except ValueError:
+            raise ConfigError([f"--script {path}:{line_no}: not a number"]) from None
+    try:
+        return ScriptedJoystick(trace)
+    except ValueError as exc:
+        raise ConfigError([f"--script {path}: {exc}"]) from None
+
+
+def make_joystick(args: argparse.Namespace) -> JoystickSource:
+    """``--script`` if given (it wins over ``--route``), else the ``--route`` follower."""
+    if args.script:
+        return load_script_csv(args.script)
+    if args.route == "viviani":
+        return RouteFollower(viviani_route())
+    if args.route == "spiral":
+        return RouteFollower(spiral_route())
+    if args.route == "none":
+        return _Neutral()
+    raise ConfigError([f"--route {args.route!r}: expected viviani, spiral or none"])
+
+
+def load_bus_config(args: argparse.Namespace) -> BusConfig:
+    """The bus settings: the config's ``bus`` section (``--config``, ``--set``), then
+    ``--interface`` and ``--channel`` on top. The one place the responder reads config."""
+    from daemon.config.settings import load_config
+
+    config = load_config(args.config, args.overrides or ()).bus
+    changes: dict[str, Any] = {}
+    if args.interface:
+        changes["interface"] = args.interface
+    if args.channel:
+        changes["channel"] = args.channel
+    return dataclasses.replace(config, **changes)
+
+
+def _duration(args: argparse.Namespace) -> float | None:
+    """``--duration`` again (the parser checks it: ``daemon.cliargs.seconds``), for callers that
+    build the namespace themselves."""
+    duration = args.duration
+    if duration is None:
+        return None
+    if not (math.isfinite(duration) and 0.0 < duration <= MAX_DURATION_S):
+        raise ConfigError(
+            [
+                f"--duration {duration!r}: expected a finite number of seconds > 0 "
+                f"(at most {MAX_DURATION_S:g})"
+            ]
+        )
+    return float(duration)
+
+
+async def _serve(
+    bus: can.BusABC, node: WhillNode, duration_s: float | None, config: BusConfig
+) -> ResponderSummary:
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    installed: list[signal.Signals] = []
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        try:
+            loop.add_signal_handler(sig, stop.set)
+            installed.append(sig)
+        except (NotImplementedError, RuntimeError, ValueError):
+            # Not the main thread, or no signals on this platform: duration or stop only.
+            pass
+    try:
+        print(
+            f"wheelassist responder: running on {config.interface} {config.channel}",
+            file=sys.stderr,
+            flush=True,
+        )
+        return await run_responder(bus, node, duration_s=duration_s, stop=stop, bus_config=config)
+    finally:
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+
+
+def main(args: argparse.Namespace) -> int:
+    """``wheelassist responder``: the simulated WHILL on ``--interface``/``--channel``."""
+    try:
+        config = load_bus_config(args)
+        joystick = make_joystick(args)
+        duration_s = _duration(args)
+    except ConfigError as err:
+        for problem in err.problems:
+            print(f"wheelassist: config: {problem}", file=sys.stderr)
+        return ExitCode.CONFIG
+    codec = Codec.from_dbc()
+    model = WhillModel(WhillParams(), rng=np.random.default_rng(args.seed))
+    node = WhillNode(model, joystick, codec)
+    try:
+        bus = open_bus(config, receive_ids=[codec.arbitration_id(COMMAND_MESSAGE)])
+    except BusOpenError as err:
+        print(f"wheelassist: {err}", file=sys.stderr)
+        return ExitCode.BUS
+    try:
+        summary = asyncio.run(_serve(bus, node, duration_s, config))
+    except Exception as exc:  # a defect, not the user's: one line, no traceback
+        print(f"wheelassist responder: crashed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return ExitCode.FAILURE
+    finally:
+        bus.shutdown()
+    document = summary.as_dict()
+    print(
+        "wheelassist responder: {ended_by} after {duration_s:.2f} s, {distance_m:.2f} m, "
+        "{commands_accepted} commands, {n} SafeState events".format(
+            n=len(summary.safe_state_events), **document
+        ),
+        file=sys.stderr,
+    )
+    status = ExitCode.FAILURE if summary.ended_by == "bus-closed" else ExitCode.OK
+    if args.summary_json:
+        try:
+            Path(args.summary_json).write_text(
+                json.dumps(document, indent=2, sort_keys=True) + "\n", encoding="utf-8"
+            )
+        except OSError as exc:
+            print(f"wheelassist: cannot write {args.summary_json}: {exc}", file=sys.stderr)
+            status = ExitCode.FAILURE
+    return int(status)
+
+
+__all__ = [
+    "ResponderSummary",
+    "SafeStateSummary",
+    "load_bus_config",
+    "load_script_csv",
+    "main",
+    "make_joystick",
+    "run_responder",
+]

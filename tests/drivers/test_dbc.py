@@ -1,0 +1,195 @@
+"""config/whill.dbc: loads cleanly, dumps with the cantools CLI, and carries the message set
+that other tools decode by name (the table below is the protocol's public interface)."""
+
+from __future__ import annotations
+
+import logging
+import math
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+from cantools.database.can import Database
+
+from drivers.can.dbc import DBC_PATH, load_database
+
+REPO = Path(__file__).resolve().parents[2]
+
+# name: (id, sender, cycle ms or None)
+MESSAGES = {
+    "WheelCommand": (0x080, "Daemon", 10),
+    "Joystick": (0x100, "Chair", 10),
+    "WheelEncoders": (0x110, "Chair", 10),
+    "WheelSpeeds": (0x111, "Chair", 10),
+    "ImuGyro": (0x120, "Chair", 10),
+    "ImuAccel": (0x121, "Chair", 10),
+    "AssistStatus": (0x300, "Daemon", 100),
+    "AssistState": (0x301, "Daemon", 100),
+    "ChairStatus": (0x310, "Chair", 100),
+    "LogEvent": (0x7F0, "Daemon", None),
+}
+
+I16_RANGE = (-32.767, 32.767)
+# (message, signal): (bits, signed, scale, unit, (min, max))
+SIGNALS = {
+    ("WheelCommand", "LeftWheelSpeed"): (16, True, 0.001, "rad/s", I16_RANGE),
+    ("WheelCommand", "RightWheelSpeed"): (16, True, 0.001, "rad/s", I16_RANGE),
+    ("WheelCommand", "Enable"): (1, False, 1, "", (0, 1)),
+    ("Joystick", "Forward"): (8, True, 0.01, "", (-1, 1)),
+    ("Joystick", "Side"): (8, True, 0.01, "", (-1, 1)),
+    ("Joystick", "ForwardInv"): (8, True, 0.01, "", (-1, 1)),
+    ("Joystick", "SideInv"): (8, True, 0.01, "", (-1, 1)),
+    ("Joystick", "Buttons"): (8, False, 1, "", (0, 3)),
+    ("WheelEncoders", "LeftAngle"): (16, True, 0.0001, "rad", (-3.1416, 3.1416)),
+    ("WheelEncoders", "RightAngle"): (16, True, 0.0001, "rad", (-3.1416, 3.1416)),
+    ("WheelSpeeds", "LeftSpeed"): (16, True, 0.001, "rad/s", I16_RANGE),
+    ("WheelSpeeds", "RightSpeed"): (16, True, 0.001, "rad/s", I16_RANGE),
+    ("ImuGyro", "GyroX"): (16, True, 0.001, "rad/s", I16_RANGE),
+    ("ImuGyro", "GyroY"): (16, True, 0.001, "rad/s", I16_RANGE),
+    ("ImuGyro", "GyroZ"): (16, True, 0.001, "rad/s", I16_RANGE),
+    ("ImuAccel", "AccelX"): (16, True, 0.001, "m/s^2", I16_RANGE),
+    ("ImuAccel", "AccelY"): (16, True, 0.001, "m/s^2", I16_RANGE),
+    ("ImuAccel", "AccelZ"): (16, True, 0.001, "m/s^2", I16_RANGE),
+    ("AssistStatus", "Mode"): (4, False, 1, "", (0, 4)),
+    ("AssistStatus", "Profile"): (4, False, 1, "", (0, 15)),
+    ("AssistStatus", "Reliance"): (8, False, 0.1, "", (1, 25.5)),
+    ("AssistStatus", "FaultBits"): (32, False, 1, "", (0, 2**32 - 1)),
+    ("AssistState", "Speed"): (16, True, 0.001, "m/s", I16_RANGE),
+    ("AssistState", "Heading"): (16, True, 0.0001, "rad", (-3.1416, 3.1416)),
+    ("AssistState", "YawRate"): (16, True, 0.001, "rad/s", I16_RANGE),
+    ("ChairStatus", "BatteryPercent"): (8, False, 1, "%", (0, 100)),
+    ("ChairStatus", "PowerOn"): (1, False, 1, "", (0, 1)),
+    ("ChairStatus", "SpeedMode"): (4, False, 1, "", (0, 5)),
+    ("ChairStatus", "ErrorCode"): (8, False, 1, "", (0, 255)),
+    ("ChairStatus", "SafeState"): (1, False, 1, "", (0, 1)),
+    ("LogEvent", "Kind"): (8, False, 1, "", (0, 6)),
+    ("LogEvent", "Code"): (16, False, 1, "", (0, 65535)),
+    ("LogEvent", "Value"): (16, True, 0.1, "", (-3276.7, 3276.7)),
+}
+
+
+@pytest.fixture(scope="module")
+def db() -> Database:
+    return load_database()
+
+
+def test_dbc_path_is_the_repository_file() -> None:
+    assert DBC_PATH == REPO / "config" / "whill.dbc"
+    assert DBC_PATH.is_file()
+
+
+def test_loads_strict_without_warnings(caplog: pytest.LogCaptureFixture) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with caplog.at_level(logging.DEBUG, logger="cantools"):
+            db = load_database(strict=True)
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+    assert len(db.messages) == len(MESSAGES)
+
+
+def test_cantools_cli_dumps_it() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "cantools", "dump", str(REPO / "config" / "whill.dbc")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert out.returncode == 0, out.stderr
+    for name in MESSAGES:
+        assert f"Name:           {name}" in out.stdout
+
+
+def test_bus_and_nodes(db: Database) -> None:
+    assert [b.baudrate for b in db.buses] == [500_000]
+    assert {n.name for n in db.nodes} == {"Daemon", "Chair"}
+
+
+def test_message_set(db: Database) -> None:
+    assert {m.name for m in db.messages} == set(MESSAGES)
+    for name, (frame_id, sender, cycle_ms) in MESSAGES.items():
+        m = db.get_message_by_name(name)
+        assert m.frame_id == frame_id and not m.is_extended_frame and not m.is_fd
+        assert m.length == 8
+        assert m.senders == [sender]
+        assert m.cycle_time == cycle_ms
+        recording_only = m.dbc.attributes.get("RecordingOnly") if m.dbc else None
+        assert (recording_only is not None and recording_only.value == 1) == (name == "LogEvent")
+
+
+def test_signals(db: Database) -> None:
+    seen = set()
+    for m in db.messages:
+        for s in m.signals:
+            if s.name in ("Counter", "Crc"):
+                continue
+            seen.add((m.name, s.name))
+            bits, signed, scale, unit, (lo, hi) = SIGNALS[(m.name, s.name)]
+            assert s.byte_order == "little_endian", s.name
+            assert (s.length, s.is_signed, s.unit or "") == (bits, signed, unit), s.name
+            assert s.scale == pytest.approx(scale) and s.offset == 0, s.name
+            assert (s.minimum, s.maximum) == (pytest.approx(lo), pytest.approx(hi)), s.name
+    assert seen == set(SIGNALS)
+
+
+def test_e2e_fields_and_nothing_else_in_bytes_6_and_7(db: Database) -> None:
+    for m in db.messages:
+        counter = m.get_signal_by_name("Counter")
+        crc = m.get_signal_by_name("Crc")
+        assert (counter.start, counter.length, counter.is_signed) == (48, 4, False)
+        assert (crc.start, crc.length, crc.is_signed) == (56, 8, False)
+        for s in m.signals:
+            if s.name not in ("Counter", "Crc"):
+                assert s.start + s.length <= 48, (m.name, s.name)
+
+
+def test_fault_bits_in_bytes_2_to_5(db: Database) -> None:
+    fault_bits = db.get_message_by_name("AssistStatus").get_signal_by_name("FaultBits")
+    assert (fault_bits.start, fault_bits.length) == (16, 32)
+    assert "one bit per fault kind, see the daemon's fault table" in (fault_bits.comment or "")
+
+
+def test_heading_and_angles_cover_a_wrapped_angle(db: Database) -> None:
+    for message, signal in (("AssistState", "Heading"), ("WheelEncoders", "LeftAngle")):
+        s = db.get_message_by_name(message).get_signal_by_name(signal)
+        assert s.maximum >= math.pi and s.minimum <= -math.pi
+        # ...and the raw values reaching pi fit the int16.
+        assert round(math.pi / s.scale) < 2**15
+
+
+def test_every_signal_documents_resolution_and_range(db: Database) -> None:
+    for m in db.messages:
+        assert m.comment, m.name
+        for s in m.signals:
+            text = (s.comment or "").lower()
+            assert "range" in text, (m.name, s.name)
+            if s.scale != 1:
+                assert "resolution" in text, (m.name, s.name)
+
+
+def test_value_tables(db: Database) -> None:
+    mode = db.get_message_by_name("AssistStatus").get_signal_by_name("Mode")
+    assert {int(k): str(v) for k, v in (mode.choices or {}).items()} == {
+        0: "WaitingForNeutral",
+        1: "Assist",
+        2: "UserOnly",
+        3: "Stopping",
+        4: "Fault",
+    }
+    kind = db.get_message_by_name("LogEvent").get_signal_by_name("Kind")
+    assert {int(k): str(v) for k, v in (kind.choices or {}).items()} == {
+        0: "DaemonStart",
+        1: "ConfigReload",
+        2: "SendFailed",
+        3: "FaultRaised",
+        4: "FaultCleared",
+        5: "ShutdownRequested",
+        6: "RecordingGap",
+    }
+
+
+def test_redundant_channels_named_for_the_codec(db: Database) -> None:
+    names = {s.name for s in db.get_message_by_name("Joystick").signals}
+    assert {"Forward", "ForwardInv", "Side", "SideInv"} <= names

@@ -1,0 +1,387 @@
+"""The real daemon under systemd as PID 1, driving the simulated chair over vcan0.
+
+``tests/system/test_systemd_units.py`` checks the unit with a stand-in daemon; here a
+User-Mode-Linux
+guest with systemd as PID 1 runs the real ``wheelassist run`` from the shipped
+``systemd/wheelassist.service`` against ``wheelassist responder`` on vcan0 and shows what the
+unit promises: ``Type=notify`` start (active once READY=1 came), the daemon's ``STATUS=`` line
+in ``systemctl``, a daemon frozen with SIGSTOP killed by the watchdog and restarted while the
+chair had already braked on its own (its command timeout), and a clean ``systemctl stop``.
+
+Adapted for the guest, and nothing else:
+- the can0 device dependency is removed (the guest has no udev; see test_systemd_units.py's
+  ``without_device_dependency``, reused here);
+- a drop-in raises ``WatchdogSec`` from 0.5 s to 2 s, and the config raises the daemon's
+  ``timing.watchdog_late_ms`` from 250 to 1000 ms in proportion: the guest's one CPU is slow
+  (the rule "pings at half the interval, none after a tick later than half of it" is kept);
+- the daemon is installed at the unit's path, ``/opt/wheelassist/.venv``, as a venv of the
+  development interpreter bind-mounted at ``/opt/wheelassist/python`` (registered with
+  ldconfig, as a distribution's libpython would be) with the repository's packages on its
+  path: the development venv lives under /root, which the unit's ``ProtectHome=yes`` hides.
+  The sandbox itself is the shipped one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import sys
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from test_hil_vcan import GuestPriority, on_one_cpu, starved_ms
+from test_systemd_units import SERVICE, SYSUSERS, read_unit, single, without_device_dependency
+from umlrunner import require_uml, run_in_uml
+
+from daemon.core.faults import Fault
+from daemon.core.safety import brake_deadline_s
+from daemon.core.tick import Mode
+from drivers.whill_sim.model import WhillParams
+
+REPO = Path(__file__).resolve().parents[2]
+ATTEMPTS = 2
+DESCRIPTION = "wheelassist assistive-drive daemon (CAN can0)"
+"""The unit's Description=, as systemd's own messages quote it."""
+GUEST_SLOWDOWN = 5.0
+"""Factor on the safety deadlines inside the guest (one slow CPU)."""
+WATCHDOG_S = 2.0
+WATCHDOG_LATE_MS = 1000.0
+STATUS_AT_S = 1.5
+"""Responder time of the status snapshot: READY came, the stick still neutral."""
+SIGSTOP_AT_S = 8.0
+"""Responder time of the ``systemctl kill``: three seconds into the drive, at speed."""
+SCRIPT = ((0.0, 0.0, 0.0), (5.0, 0.0, 0.0), (5.5, 0.7, 0.0), (120.0, 0.7, 0.0))
+
+DROP_IN = f"""[Service]
+# The guest's CPU is slow: 4 x the shipped WatchdogSec=0.5.
+WatchdogSec={WATCHDOG_S:g}
+"""
+if str(Path(__file__).resolve()).startswith("/tmp/"):
+    # A checkout under /tmp (a CI clone) is invisible behind the unit's PrivateTmp=yes; on a
+    # chair the code lives in /opt. Only the test's copy of the unit drops it.
+    DROP_IN += "PrivateTmp=no\n"
+
+CONFIG = f"""bus:
+  channel: vcan0
+timing:
+  watchdog_late_ms: {WATCHDOG_LATE_MS:g}
+"""
+
+# The guest side, run as root once systemd is up: install, drive, freeze, observe; JSON out.
+DRIVER = r"""
+import json, os, pathlib, shutil, signal, subprocess, sys, time
+
+src = pathlib.Path(sys.argv[1])
+repo = pathlib.Path(sys.argv[2])
+sys.path.insert(0, str(repo / "tests" / "support"))
+import hil_guest  # noqa: E402  (the observer and helpers of the HIL tier)
+
+res = {"errors": []}
+OFFSET = time.time() - time.monotonic()  # CLOCK_MONOTONIC (systemd's) to realtime
+
+def sh(*cmd, timeout=60):
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    return {"rc": p.returncode, "out": p.stdout, "err": p.stderr}
+
+def show(*props):
+    out = sh("systemctl", "show", "-p", ",".join(props), "wheelassist")["out"]
+    return dict(line.split("=", 1) for line in out.splitlines() if "=" in line)
+
+# Every systemctl call is a process and D-Bus round trips on the guest's one slow CPU: poll
+# at 4 Hz, and never while the chair drives (only sleeps then).
+def wait_for(pred, timeout_s, step_s=0.25):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        got = pred()
+        if got:
+            return got
+        time.sleep(step_s)
+    return None
+
+res["state"] = sh("systemctl", "is-system-running", "--wait")["out"].strip()
+
+# Install as systemd/README.md says, the daemon from this checkout.
+pathlib.Path("/run/sysusers.d").mkdir(exist_ok=True)
+shutil.copy(src / "wheelassist.sysusers.conf", "/run/sysusers.d/wheelassist.conf")
+res["sysusers"] = sh("systemd-sysusers")
+opt = pathlib.Path("/opt/wheelassist")
+(opt / "python").mkdir(parents=True)
+res["bind"] = sh("mount", "--bind", "-o", "ro", sys.base_prefix, str(opt / "python"))
+pathlib.Path("/etc/ld.so.conf.d/wheelassist-python.conf").write_text(f"{opt}/python/lib\n")
+res["ldconfig"] = sh("ldconfig")
+res["venv"] = sh(f"{opt}/python/bin/python3", "-m", "venv", "--without-pip", f"{opt}/.venv")
+site = next((opt / ".venv" / "lib").glob("python3*/site-packages"))
+dev_site = next((repo / ".venv" / "lib").glob("python3*/site-packages"))
+(site / "wheelassist-checkout.pth").write_text(f"import site; site.addsitedir({str(dev_site)!r})\n")
+entry = opt / ".venv" / "bin" / "wheelassist"
+entry.write_text(f"#!{opt}/.venv/bin/python3\nimport sys\nfrom daemon.cli import main\n"
+                 "sys.exit(main())\n")
+entry.chmod(0o755)
+etc = pathlib.Path("/etc/wheelassist")
+etc.mkdir()
+(etc / "config.yaml").write_text((src / "config.yaml").read_text())
+shutil.chown(etc / "config.yaml", "root", "wheelassist")
+(etc / "config.yaml").chmod(0o640)
+unit = pathlib.Path("/run/systemd/system/wheelassist.service")
+shutil.copy(src / "wheelassist-guest.service", unit)
+(unit.parent / "wheelassist.service.d").mkdir()
+shutil.copy(src / "hil.conf", unit.parent / "wheelassist.service.d" / "hil.conf")
+res["daemon_reload"] = sh("systemctl", "daemon-reload")
+res["dropin"] = show("DropInPaths")
+
+observer = hil_guest.Observer(hil_guest.OBSERVED)
+script = pathlib.Path("/tmp/hil-script.csv")
+script.write_text(hil_guest.script_csv(json.loads((src / "script.json").read_text())))
+summary = pathlib.Path("/tmp/hil-responder.json")
+responder = None
+t0 = time.time()
+try:
+    res["start_nonblock"] = sh("systemctl", "start", "--no-block", "wheelassist")
+    # Any STATUS= from the daemon says its bus is open and its loop runs: the chair may start.
+    opened = wait_for(lambda: show("StatusText")["StatusText"] != "", 60)
+    res["status_at_open"] = show("StatusText", "ActiveState")
+    if not opened:
+        raise RuntimeError(f"the daemon never opened its bus: {res['status_at_open']}")
+    responder = subprocess.Popen(
+        [str(repo / ".venv/bin/wheelassist"), "responder", "--interface", "socketcan",
+         "--channel", "vcan0", "--script", str(script), "--summary-json", str(summary)],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if not observer.first.wait(60):
+        raise RuntimeError("the responder never sent a frame")
+    t0 = observer.first_t
+    active = wait_for(lambda: show("ActiveState")["ActiveState"] == "active", 30)
+    res["active_t"] = time.time() - t0
+    res["is_active"] = sh("systemctl", "is-active", "wheelassist")["out"].strip()
+    first = show("MainPID", "NRestarts", "ExecMainStartTimestampMonotonic", "WatchdogUSec")
+    res["first"] = first
+    time.sleep(max(0.0, t0 + float(sys.argv[3]) - time.time()))
+    res["status_shown"] = show("StatusText")["StatusText"]
+    # -n0: no journal lines (reading the journal would take the CPU from the daemon).
+    res["systemctl_status"] = sh("systemctl", "status", "-n0", "--no-pager", "wheelassist")["out"]
+    res["status_done_t"] = time.time() - t0
+    # From here on this driver and every systemctl it runs come last on the guest's one slow
+    # CPU: a systemctl call costs the guest about half a second of CPU, which would otherwise
+    # be taken from the daemon (started by PID 1 at the default priority, as on a chair) as
+    # it drives. The responder, started before, keeps the default priority.
+    os.nice(19)
+    time.sleep(max(0.0, t0 + float(sys.argv[4]) - time.time()))
+    res["kill_called_t"] = time.time() - t0
+    res["kill"] = sh("systemctl", "kill", "-s", "SIGSTOP", "wheelassist")
+    def restarted():
+        s = show("MainPID", "NRestarts", "ActiveState", "SubState",
+                 "ExecMainStartTimestampMonotonic")
+        ok = (s["ActiveState"] == "active" and s["MainPID"] not in ("0", first["MainPID"])
+              and int(s["NRestarts"]) >= 1)
+        return s if ok else None
+    again = wait_for(restarted, 60)
+    if not again:
+        raise RuntimeError(f"no restart: {show('MainPID', 'NRestarts', 'ActiveState')}")
+    res["second"] = again
+    res["restart_t"] = int(again["ExecMainStartTimestampMonotonic"]) / 1e6 + OFFSET - t0
+    res["second_active_t"] = time.time() - t0
+    time.sleep(1.5)
+    res["status_after_restart"] = show("StatusText")["StatusText"]
+    res["stop"] = sh("systemctl", "stop", "wheelassist")
+    res["after_stop"] = show("ActiveState", "Result", "ExecMainStatus", "ExecMainCode")
+except Exception as exc:
+    res["errors"].append(f"{type(exc).__name__}: {exc}")
+finally:
+    if responder is not None:
+        responder.send_signal(signal.SIGTERM)
+        try:
+            _, err = responder.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            responder.kill()
+            _, err = responder.communicate()
+        res["responder"] = {"rc": responder.returncode, "stderr": err[-2000:]}
+        try:
+            res["responder"]["summary"] = json.loads(summary.read_text())
+        except (OSError, ValueError) as exc:
+            res["errors"].append(f"no responder summary: {exc}")
+    raw = observer.close()
+journal = sh("journalctl", "-q", "-o", "json", "-u", "wheelassist")["out"]
+res["journal"] = []
+for line in journal.splitlines():
+    try:
+        entry = json.loads(line)
+    except ValueError:
+        continue
+    msg = entry.get("MESSAGE")
+    # The sender's own time where it gives one (PID 1 does), else journald's arrival time.
+    stamp = entry.get("_SOURCE_REALTIME_TIMESTAMP") or entry["__REALTIME_TIMESTAMP"]
+    if isinstance(msg, str):
+        res["journal"].append([int(stamp) / 1e6 - t0, msg])
+res["frames"], res["frames_bad"] = observer.decoded(raw, t0)
+print(json.dumps(res))
+"""
+
+
+@pytest.fixture(scope="module")
+def guest(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
+    require_uml()
+    src = tmp_path_factory.mktemp("systemd-hil")
+    shutil.copy(SYSUSERS, src / SYSUSERS.name)
+    (src / "wheelassist-guest.service").write_text(without_device_dependency(SERVICE.read_text()))
+    (src / "hil.conf").write_text(DROP_IN)
+    (src / "config.yaml").write_text(CONFIG)
+    (src / "script.json").write_text(json.dumps([list(r) for r in SCRIPT]))
+    (src / "driver.py").write_text(DRIVER)
+    argv = [sys.executable, str(src / "driver.py"), str(src), str(REPO)]
+    argv += [str(STATUS_AT_S), str(SIGSTOP_AT_S)]
+    starved: list[float] = []
+    for attempt in range(ATTEMPTS):
+        with GuestPriority():
+            # One CPU for the guest, as in test_hil_vcan.py.
+            proc = on_one_cpu(
+                min(os.sched_getaffinity(0)), run_in_uml, argv, timeout_s=150, systemd=True
+            )
+        assert proc.returncode == 0, f"guest rc={proc.returncode}\n{proc.stdout}\n{proc.stderr}"
+        (src / f"guest-{attempt}.json").write_text(proc.stdout)
+        res: dict[str, Any] = json.loads(proc.stdout)
+        late_ms = starved_ms(res)
+        if late_ms is None or attempt == ATTEMPTS - 1:
+            break
+        starved.append(late_ms)  # the host froze the guest: see test_hil_vcan.starved_ms
+    if starved:
+        warnings.warn(f"systemd guest run again; starved before by {starved} ms", stacklevel=1)
+    assert res["errors"] == [], (res["errors"], log(res))
+    yield res
+
+
+def journal_t(res: dict[str, Any], text: str) -> float:
+    """Guest time of the first journal message containing ``text``."""
+    times = [t for t, m in res["journal"] if text in m]
+    assert times, f"no journal message with {text!r}\n{log(res)}"
+    return float(times[0])
+
+
+def sigstop_t(res: dict[str, Any]) -> float:
+    """When systemd sent SIGSTOP (it logs it as it does so; the systemctl call is earlier)."""
+    return journal_t(res, "Sent signal SIGSTOP to main process")
+
+
+def log(res: dict[str, Any]) -> str:
+    return "\n".join(f"{t:8.3f} {m}" for t, m in res.get("journal", [])[-40:])
+
+
+def chair_speed_mps(res: dict[str, Any], t_s: float) -> float:
+    """Mean rim speed over the 0.1 s of WheelSpeeds before ``t_s`` (WHILL geometry)."""
+    p = WhillParams()
+    window = [r for r in res["frames"]["WheelSpeeds"] if t_s - 0.1 <= r[0] <= t_s]
+    assert window, f"no WheelSpeeds before {t_s}"
+    return float(sum((r[1] + r[2]) / 2.0 * p.wheel_radius_m for r in window) / len(window))
+
+
+@pytest.mark.uml
+def test_unit_starts_as_notify_and_shows_the_daemons_status(guest: dict[str, Any]) -> None:
+    assert guest["state"] == "running"
+    assert guest["sysusers"]["rc"] == 0 and guest["venv"]["rc"] == 0
+    assert guest["first"]["WatchdogUSec"] == f"{WATCHDOG_S:g}s"
+    assert guest["dropin"]["DropInPaths"].endswith("wheelassist.service.d/hil.conf")
+    # Before READY=1 the unit is "activating" with the daemon's own first STATUS= line.
+    assert guest["status_at_open"]["ActiveState"] == "activating"
+    # The service's first lines, before the chair's frames: "starting: waiting for the
+    # chair's frames", then the first tick's.
+    assert guest["status_at_open"]["StatusText"] in (
+        "starting: waiting for the chair's frames",
+        "waiting_neutral, +0.00 m/s, n=2, profile 1, faults STARTUP_NOT_NEUTRAL",
+    )
+    assert guest["is_active"] == "active"
+    assert int(guest["first"]["NRestarts"]) == 0
+    # The STATUS= line of daemon/runtime/service.py, as systemd shows it: assisting, at rest (the
+    # stick is neutral until the drive starts), no fault.
+    assert guest["status_done_t"] < SCRIPT[1][0], "the snapshot was taken before the drive"
+    shown = re.search(r'^\s*Status: "(.*)"$', guest["systemctl_status"], re.MULTILINE)
+    assert shown is not None, guest["systemctl_status"]
+    for status in (guest["status_shown"], shown.group(1)):
+        assert status == "assist, +0.00 m/s, n=2, profile 1, faults none"
+    assert "Active: active (running)" in guest["systemctl_status"]
+
+
+@pytest.mark.uml
+def test_frozen_daemon_is_killed_by_the_watchdog_and_restarted(guest: dict[str, Any]) -> None:
+    messages = [m for _, m in guest["journal"]]
+    assert any("Watchdog timeout" in m for m in messages), log(guest)
+    assert int(guest["second"]["NRestarts"]) >= 1
+    assert guest["second"]["MainPID"] != guest["first"]["MainPID"]
+    stop_t, restart_t = sigstop_t(guest), guest["restart_t"]
+    assert stop_t >= guest["kill_called_t"]
+    # systemd waited out the watchdog (the last ping came at most half an interval, and a
+    # tick, before the freeze) and RestartSec=1 before starting the new process.
+    timeout_t = journal_t(guest, "Watchdog timeout")
+    assert stop_t + WATCHDOG_S / 2 - 0.05 <= timeout_t <= stop_t + WATCHDOG_S + 0.5
+    assert restart_t >= timeout_t + 1.0, (timeout_t, restart_t)
+    # Nothing on the bus kept commanding for the frozen daemon (no periodic broadcast).
+    commands = guest["frames"]["WheelCommand"]
+    assert not [r for r in commands if stop_t + 0.02 <= r[0] < restart_t]
+    again = [r for r in commands if r[0] > restart_t]
+    assert again, "the new daemon commands again"
+    # ...and does not drive off with the stick still deflected: brake and hold, waiting for
+    # the stick to be seen neutral.
+    assert {(r[1], r[2], r[3]) for r in again} == {(0.0, 0.0, 0)}
+    status = [r for r in guest["frames"]["AssistStatus"] if r[0] > restart_t]
+    assert status and all(int(r[4]) & Fault.STARTUP_NOT_NEUTRAL.mask for r in status)
+    assert {int(r[1]) for r in status} <= {Mode.WAITING_NEUTRAL, Mode.FAULT}
+
+
+@pytest.mark.uml
+def test_chair_braked_on_its_own_before_the_restart(guest: dict[str, Any]) -> None:
+    summary = guest["responder"]["summary"]
+    stop_t, restart_t = sigstop_t(guest), guest["restart_t"]
+    timeouts = [
+        e
+        for e in summary["safe_state_events"]
+        if e["reason"] == "command-timeout" and e["at_s"] >= stop_t
+    ]
+    assert timeouts, summary["safe_state_events"]
+    event = timeouts[0]
+    last_command = event["last_command_at_s"]
+    assert stop_t - 0.1 <= last_command <= stop_t + 0.05
+    speed = chair_speed_mps(guest, last_command)
+    assert speed > 0.5, "the chair was driving when the daemon froze"
+    p = WhillParams()
+    allowed = GUEST_SLOWDOWN * brake_deadline_s(speed, p.brake_decel_mps2, p.motor_tau_s)
+    assert event["standstill_at_s"] is not None
+    assert event["standstill_at_s"] - last_command <= allowed
+    assert event["standstill_at_s"] < restart_t
+    # Physics: the brake cannot stop it faster than its deceleration allows.
+    assert event["stop_time_s"] >= 0.9 * speed / p.brake_decel_mps2
+
+
+@pytest.mark.uml
+def test_systemctl_stop_is_clean(guest: dict[str, Any]) -> None:
+    assert guest["stop"]["rc"] == 0
+    after = guest["after_stop"]
+    assert after["ActiveState"] == "inactive"
+    assert after["Result"] == "success"
+    assert after["ExecMainStatus"] == "0"
+    # The restarted daemon's life (systemd's lines and the daemon's arrive in either order):
+    # stopped on request, its controlled stop, its exit; nothing killed.
+    since = [m for t, m in guest["journal"] if t >= guest["restart_t"]]
+    assert f"Stopping wheelassist.service - {DESCRIPTION}..." in since
+    assert any("stop requested: controlled stop" in m for m in since)
+    assert any("wheelassist: stopped: " in m for m in since)
+    assert "wheelassist.service: Deactivated successfully." in since
+    assert not [m for m in since if "Killing" in m or "code=killed" in m or "SIGKILL" in m]
+
+
+def test_guest_config_loads_and_scales_the_watchdog_rule(tmp_path: Path) -> None:
+    from daemon.config.settings import load_config
+
+    path = tmp_path / "config.yaml"
+    path.write_text(CONFIG)
+    cfg = load_config(path)
+    assert cfg.bus.channel == "vcan0"
+    # The daemon's rule: no ping after a tick later than half the watchdog interval.
+    assert cfg.timing.watchdog_late_ms == WATCHDOG_S * 1000.0 / 2
+    default = load_config()
+    assert default.timing.watchdog_late_ms == 0.5 * 1000.0 / 2
+
+
+def test_description_is_the_units() -> None:
+    assert single(read_unit(SERVICE), "Unit", "Description") == DESCRIPTION
