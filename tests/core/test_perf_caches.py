@@ -2,7 +2,7 @@
 
 - ``controller.with_reliance`` / ``without_heading_hold``: the values of
   ``dataclasses.replace``, validated the same way, built once;
-- the gate's check of limits and vehicle (``safety._checked``): only a pair found usable is
+- the gate's check of limits and vehicle (``prepared.usable_prepared``): only a pair found usable is
   remembered, and only by identity; any other object is validated in full;
 - the estimator's re-reference builds its tracks field by field: the same as
   ``dataclasses.replace``.
@@ -18,7 +18,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from daemon.core import estimator as est
-from daemon.core import safety
 from daemon.core.command import Command
 from daemon.core.controller import (
     DEFAULT,
@@ -29,7 +28,7 @@ from daemon.core.controller import (
     with_reliance,
     without_heading_hold,
 )
-from daemon.core.safety import GateState, Limits, SafetyFault, gate
+from daemon.core.safety import GateState, Limits, SafetyFault, gate, prepared
 from daemon.core.vehicle import Vehicle
 
 # ---- controller parameters -------------------------------------------------------------------
@@ -67,14 +66,14 @@ def test_without_heading_hold_is_replace() -> None:
 
 def _count_validations(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     calls = [0]
-    original = safety._limits_usable
+    original = prepared.limits_usable
 
     def counting(limits: Limits) -> bool:
         calls[0] += 1
         return original(limits)
 
-    monkeypatch.setattr(safety, "_limits_usable", counting)
-    monkeypatch.setattr(safety, "_last_checked", [None])
+    monkeypatch.setattr(prepared, "limits_usable", counting)
+    monkeypatch.setattr(prepared, "_last_checked", [None])
     return calls
 
 
@@ -107,7 +106,7 @@ def test_unusable_limits_are_never_remembered(monkeypatch: pytest.MonkeyPatch, b
         result = gate(Command(0.5, 0.0), state, 0.01, bad, Vehicle())
         assert result.fault is SafetyFault.INVALID_LIMITS
         assert calls[0] >= k + 1  # judged again every tick
-    assert safety._last_checked[0] is None or safety._last_checked[0].limits is not bad
+    assert prepared._last_checked[0] is None or prepared._last_checked[0].limits is not bad
 
 
 commands = st.builds(
@@ -123,7 +122,7 @@ def test_the_remembered_pair_changes_no_result(targets: list[Command], dt_s: flo
     kept, fresh = GateState(), GateState()
     for target in targets:
         a = gate(target, kept, dt_s, limits, vehicle)
-        safety._last_checked[0] = None
+        prepared._last_checked[0] = None
         b = gate(target, fresh, dt_s, limits, vehicle)
         assert a == b
         kept, fresh = a.state, b.state

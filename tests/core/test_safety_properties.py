@@ -298,7 +298,7 @@ def test_non_finite_input_stops_from_the_last_valid_command(
 def test_a_tightened_speed_limit_is_reached_promptly_from_above(
     limits: Limits, fraction: float, tick_s: float
 ) -> None:
-    from daemon.core.safety import _landing_allowance_s
+    from daemon.core.safety.deadlines import landing_allowance_s as _landing_allowance_s
 
     vehicle = Vehicle()
     cruise = min(limits.max_forward_mps, limits.max_wheel_rim_mps)
