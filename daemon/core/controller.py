@@ -519,18 +519,18 @@ def spin_weight(phi: float, cfg: ControllerConfig) -> float:
 def _stopped(
     state: ControllerState, *, fault: bool, reason: str = "", user: Command = STOP
 ) -> ControllerOutput:
-    return ControllerOutput(  # positional, in field order (tests/core/test_perf_fields.py)
-        STOP,  # command
-        ControllerState(None, state.last_valid),  # state
-        user,  # user
-        STOP,  # assist
-        not fault,  # neutral
-        fault,  # fault
-        0.0,  # phi_rad
-        0.0,  # dpsi_rad
-        1.0,  # n_eff
-        False,  # holding
-        reason,  # fault_reason
+    return ControllerOutput(
+        command=STOP,
+        state=ControllerState(psi_ref_rad=None, last_valid=state.last_valid),
+        user=user,
+        assist=STOP,
+        neutral=not fault,
+        fault=fault,
+        phi_rad=0.0,
+        dpsi_rad=0.0,
+        n_eff=1.0,
+        holding=False,
+        fault_reason=reason,
     )
 
 
@@ -591,17 +591,17 @@ def _step(
     user = user_only_command(f, s, cfg)
     phi = stick_angle_rad(f, s)
     if not assist:
-        return ControllerOutput(  # positional, in field order (tests/core/test_perf_fields.py)
-            user,  # command
-            ControllerState(None, user),  # state
-            user,  # user
-            STOP,  # assist
-            False,  # neutral
-            False,  # fault
-            phi,  # phi_rad
-            phi,  # dpsi_rad
-            1.0,  # n_eff
-            False,  # holding
+        return ControllerOutput(
+            command=user,
+            state=ControllerState(psi_ref_rad=None, last_valid=user),
+            user=user,
+            assist=STOP,
+            neutral=False,
+            fault=False,
+            phi_rad=phi,
+            dpsi_rad=phi,
+            n_eff=1.0,
+            holding=False,
         )
 
     # Heading reference (choice 1): psi_ref = psi + phi, so dpsi = phi, unless heading hold
@@ -624,15 +624,15 @@ def _step(
     command = blend(user, assist_cmd, n_eff)
     if not command.is_finite():
         return _stopped(state, fault=True, reason="non-finite command", user=user)
-    return ControllerOutput(  # positional, in field order (tests/core/test_perf_fields.py)
-        command,  # command
-        ControllerState(psi_ref, command),  # state
-        user,  # user
-        assist_cmd,  # assist
-        False,  # neutral
-        False,  # fault
-        phi,  # phi_rad
-        dpsi,  # dpsi_rad
-        n_eff,  # n_eff
-        psi_ref is not None,  # holding
+    return ControllerOutput(
+        command=command,
+        state=ControllerState(psi_ref_rad=psi_ref, last_valid=command),
+        user=user,
+        assist=assist_cmd,
+        neutral=False,
+        fault=False,
+        phi_rad=phi,
+        dpsi_rad=dpsi,
+        n_eff=n_eff,
+        holding=psi_ref is not None,
     )

@@ -335,31 +335,31 @@ def _rereference(
     reported_yaw_rad = _bridged_yaw_rad(gyro, enc.yaw_rad)
     shift_rad = wrap_angle_rad(reported_yaw_rad - enc.yaw_rad)
     # Built field by field rather than with dataclasses.replace (a tenth of the cost).
-    new_enc = EncoderTrack(  # positional, in field order (tests/core/test_perf_fields.py)
-        t_us,  # t_us
-        left_rad,  # left_rad
-        right_rad,  # right_rad
-        False,  # primed
-        enc.measured_t_us,  # measured_t_us
-        enc.left_radps,  # left_radps
-        enc.right_radps,  # right_radps
-        enc.speed_mps,  # speed_mps
-        enc.yaw_rate_radps,  # yaw_rate_radps
-        reported_yaw_rad,  # yaw_rad
-        None,  # standstill_from_us
-        None,  # standstill_until_us
+    new_enc = EncoderTrack(
+        t_us=t_us,
+        left_rad=left_rad,
+        right_rad=right_rad,
+        primed=False,
+        measured_t_us=enc.measured_t_us,
+        left_radps=enc.left_radps,
+        right_radps=enc.right_radps,
+        speed_mps=enc.speed_mps,
+        yaw_rate_radps=enc.yaw_rate_radps,
+        yaw_rad=reported_yaw_rad,
+        standstill_from_us=None,
+        standstill_until_us=None,
     )
-    new_gyro = GyroTrack(  # positional, in field order (tests/core/test_perf_fields.py)
-        gyro.t_us,  # t_us
-        gyro.raw_radps,  # raw_radps
-        gyro.filtered_radps,  # filtered_radps
-        gyro.bias_radps,  # bias_radps
-        gyro.bias_samples,  # bias_samples
-        gyro.bias_observed_s,  # bias_observed_s
-        gyro.yaw_rad,  # yaw_rad
-        wrap_angle_rad(gyro.odo_yaw_at_update_rad + shift_rad),  # odo_yaw_at_update_rad
+    new_gyro = GyroTrack(
+        t_us=gyro.t_us,
+        raw_radps=gyro.raw_radps,
+        filtered_radps=gyro.filtered_radps,
+        bias_radps=gyro.bias_radps,
+        bias_samples=gyro.bias_samples,
+        bias_observed_s=gyro.bias_observed_s,
+        yaw_rad=gyro.yaw_rad,
+        odo_yaw_at_update_rad=wrap_angle_rad(gyro.odo_yaw_at_update_rad + shift_rad),
     )
-    return EstimatorState(new_enc, new_gyro)
+    return EstimatorState(encoders=new_enc, gyro=new_gyro)
 
 
 def on_encoders(
@@ -423,22 +423,24 @@ def on_encoders(
         )
         standstill_until_us = t_us + gap_limit_us
 
-    new = EncoderTrack(  # positional, in field order (tests/core/test_perf_fields.py)
-        t_us,  # t_us
-        left_angle_rad,  # left_rad
-        right_angle_rad,  # right_rad
-        True,  # primed
-        t_us,  # measured_t_us
-        left_radps,  # left_radps
-        right_radps,  # right_radps
-        (right_rim_mps + left_rim_mps) / 2.0,  # speed_mps
-        (right_rim_mps - left_rim_mps) / vehicle.track_m,  # yaw_rate_radps
-        wrap_angle_rad(enc.yaw_rad + d_yaw_rad),  # yaw_rad
-        standstill_from_us,  # standstill_from_us
-        standstill_until_us,  # standstill_until_us
+    new = EncoderTrack(
+        t_us=t_us,
+        left_rad=left_angle_rad,
+        right_rad=right_angle_rad,
+        primed=True,
+        measured_t_us=t_us,
+        left_radps=left_radps,
+        right_radps=right_radps,
+        speed_mps=(right_rim_mps + left_rim_mps) / 2.0,
+        yaw_rate_radps=(right_rim_mps - left_rim_mps) / vehicle.track_m,
+        yaw_rad=wrap_angle_rad(enc.yaw_rad + d_yaw_rad),
+        standstill_from_us=standstill_from_us,
+        standstill_until_us=standstill_until_us,
     )
     return EncoderUpdate(
-        EstimatorState(new, state.gyro), SampleStatus.ACCEPTED, implied_speed_radps=implied_radps
+        EstimatorState(encoders=new, gyro=state.gyro),
+        SampleStatus.ACCEPTED,
+        implied_speed_radps=implied_radps,
     )
 
 
@@ -510,18 +512,18 @@ def on_gyro(
     if gyro.t_us is None or t_us - gyro.t_us > params.gyro_gap_limit_us:
         # Nothing to integrate against: carry the heading over by odometry and restart the filter.
         status = SampleStatus.FIRST if gyro.t_us is None else SampleStatus.GAP
-        new = GyroTrack(  # positional, in field order (tests/core/test_perf_fields.py)
-            t_us,  # t_us
-            gyro_z_radps,  # raw_radps
-            gyro_z_radps,  # filtered_radps
-            gyro.bias_radps,  # bias_radps
-            gyro.bias_samples,  # bias_samples
-            gyro.bias_observed_s,  # bias_observed_s
-            _bridged_yaw_rad(gyro, odo_yaw_rad),  # yaw_rad
-            odo_yaw_rad,  # odo_yaw_at_update_rad
+        new = GyroTrack(
+            t_us=t_us,
+            raw_radps=gyro_z_radps,
+            filtered_radps=gyro_z_radps,
+            bias_radps=gyro.bias_radps,
+            bias_samples=gyro.bias_samples,
+            bias_observed_s=gyro.bias_observed_s,
+            yaw_rad=_bridged_yaw_rad(gyro, odo_yaw_rad),
+            odo_yaw_at_update_rad=odo_yaw_rad,
         )
         gap_us = None if gyro.t_us is None else t_us - gyro.t_us
-        return GyroUpdate(EstimatorState(enc, new), status, gap_us=gap_us)
+        return GyroUpdate(EstimatorState(encoders=enc, gyro=new), status, gap_us=gap_us)
 
     dt_s = (t_us - gyro.t_us) / _US_PER_S
     filtered_radps = gyro.filtered_radps + (gyro_z_radps - gyro.filtered_radps) * dt_s / (
@@ -550,17 +552,19 @@ def on_gyro(
         # Degraded mode, or wheels still (zero-angular-rate update): odometry turns the heading.
         yaw_rad = _bridged_yaw_rad(gyro, odo_yaw_rad)
 
-    new = GyroTrack(  # positional, in field order (tests/core/test_perf_fields.py)
-        t_us,  # t_us
-        gyro_z_radps,  # raw_radps
-        filtered_radps,  # filtered_radps
-        bias_radps,  # bias_radps
-        bias_samples,  # bias_samples
-        bias_observed_s,  # bias_observed_s
-        yaw_rad,  # yaw_rad
-        odo_yaw_rad,  # odo_yaw_at_update_rad
+    new = GyroTrack(
+        t_us=t_us,
+        raw_radps=gyro_z_radps,
+        filtered_radps=filtered_radps,
+        bias_radps=bias_radps,
+        bias_samples=bias_samples,
+        bias_observed_s=bias_observed_s,
+        yaw_rad=yaw_rad,
+        odo_yaw_at_update_rad=odo_yaw_rad,
     )
-    return GyroUpdate(EstimatorState(enc, new), SampleStatus.ACCEPTED, bias_updated=learn_bias)
+    return GyroUpdate(
+        EstimatorState(encoders=enc, gyro=new), SampleStatus.ACCEPTED, bias_updated=learn_bias
+    )
 
 
 def _age_us(now_us: int, t_us: int | None) -> int | None:
@@ -590,23 +594,23 @@ def estimate(state: EstimatorState, now_us: int, use_gyro: bool = True) -> Estim
         gyro_rate_radps if gyro_used and gyro_rate_radps is not None else enc.yaw_rate_radps
     )
     standstill = _is_timestamp(now_us) and _standstill_at(enc, now_us)
-    return Estimate(  # positional, in field order (tests/core/test_perf_fields.py)
-        enc.speed_mps,  # speed_mps
-        _bridged_yaw_rad(gyro, enc.yaw_rad),  # yaw_rad
-        yaw_rate_radps,  # yaw_rate_radps
-        gyro_used,  # gyro_used
-        enc.left_radps,  # left_wheel_radps
-        enc.right_radps,  # right_wheel_radps
-        enc.yaw_rad,  # odometry_yaw_rad
-        enc.yaw_rate_radps,  # odometry_yaw_rate_radps
-        gyro_rate_radps,  # gyro_yaw_rate_radps
-        None if gyro.t_us is None else gyro.raw_radps,  # gyro_reading_radps
-        disagreement_radps,  # gyro_odometry_disagreement_radps
-        gyro.bias_radps,  # gyro_bias_radps
-        gyro.bias_observed_s,  # gyro_bias_observed_s
-        _age_us(now_us, enc.measured_t_us),  # encoder_age_us
-        _age_us(now_us, gyro.t_us),  # gyro_age_us
-        standstill,  # standstill
+    return Estimate(
+        speed_mps=enc.speed_mps,
+        yaw_rad=_bridged_yaw_rad(gyro, enc.yaw_rad),
+        yaw_rate_radps=yaw_rate_radps,
+        gyro_used=gyro_used,
+        left_wheel_radps=enc.left_radps,
+        right_wheel_radps=enc.right_radps,
+        odometry_yaw_rad=enc.yaw_rad,
+        odometry_yaw_rate_radps=enc.yaw_rate_radps,
+        gyro_yaw_rate_radps=gyro_rate_radps,
+        gyro_reading_radps=None if gyro.t_us is None else gyro.raw_radps,
+        gyro_odometry_disagreement_radps=disagreement_radps,
+        gyro_bias_radps=gyro.bias_radps,
+        gyro_bias_observed_s=gyro.bias_observed_s,
+        encoder_age_us=_age_us(now_us, enc.measured_t_us),
+        gyro_age_us=_age_us(now_us, gyro.t_us),
+        standstill=standstill,
     )
 
 

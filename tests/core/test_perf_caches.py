@@ -138,21 +138,29 @@ maybe_t = st.none() | st.integers(0, 10**9)
 @given(
     enc=st.builds(
         est.EncoderTrack,
-        maybe_t,
-        finite,
-        finite,
-        st.booleans(),
-        maybe_t,
-        finite,
-        finite,
-        finite,
-        finite,
-        finite,
-        maybe_t,
-        maybe_t,
+        t_us=maybe_t,
+        left_rad=finite,
+        right_rad=finite,
+        primed=st.booleans(),
+        measured_t_us=maybe_t,
+        left_radps=finite,
+        right_radps=finite,
+        speed_mps=finite,
+        yaw_rate_radps=finite,
+        yaw_rad=finite,
+        standstill_from_us=maybe_t,
+        standstill_until_us=maybe_t,
     ),
     gyro=st.builds(
-        est.GyroTrack, maybe_t, finite, finite, finite, st.integers(0, 100), finite, finite, finite
+        est.GyroTrack,
+        t_us=maybe_t,
+        raw_radps=finite,
+        filtered_radps=finite,
+        bias_radps=finite,
+        bias_samples=st.integers(0, 100),
+        bias_observed_s=finite,
+        yaw_rad=finite,
+        odo_yaw_at_update_rad=finite,
     ),
     left=finite,
     right=finite,
@@ -165,7 +173,7 @@ def test_rereference_equals_the_replace_it_stands_for(
     right: float,
     t_us: int,
 ) -> None:
-    state = est.EstimatorState(enc, gyro)
+    state = est.EstimatorState(encoders=enc, gyro=gyro)
     reported = est._bridged_yaw_rad(gyro, enc.yaw_rad)
     shift = est.wrap_angle_rad(reported - enc.yaw_rad)
     expected = est.EstimatorState(

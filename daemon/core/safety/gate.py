@@ -235,15 +235,15 @@ def _result(
     dt: float,
 ) -> GateResult:
     left_radps, right_radps = wheel_speeds_radps(state.command, vehicle)
-    return GateResult(  # positional, in field order (tests/core/test_perf_fields.py)
-        state.command,  # command
-        left_radps,  # left_radps
-        right_radps,  # right_radps
-        state,  # state
-        frozenset(clips),  # clips
-        state.fault,  # fault
-        _at_rest(state),  # stopped
-        dt,  # dt_used_s
+    return GateResult(
+        command=state.command,
+        left_radps=left_radps,
+        right_radps=right_radps,
+        state=state,
+        clips=frozenset(clips),
+        fault=state.fault,
+        stopped=_at_rest(state),
+        dt_used_s=dt,
     )
 
 
@@ -291,7 +291,7 @@ def _tick(
         shaped, clips_static = envelope_target(target, limits, vehicle)
         command, a, alpha, clips = _drive_step(shaped, state, dt, checked, checked.linear_drive)
         clips |= clips_static
-    new_state = GateState(command, a, alpha, latched)  # positional, in field order
+    new_state = GateState(command=command, accel_mps2=a, alpha_radps2=alpha, fault=latched)
     return _result(new_state, vehicle, clips, dt)
 
 
