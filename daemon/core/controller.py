@@ -3,91 +3,22 @@
 Two layers, both pure (no clock, no I/O, no module-level mutable state; the two memos of
 ``with_reliance`` and ``without_heading_hold`` only reuse results of pure functions):
 
-1. **The paper's control law**, one function per equation, under the names other tools call:
-   ``incircle_radius`` (EQ:HeightQCO), ``projection_angle`` (Eq:Finalcapparameters with
-   Eq:FinalformulaguessSc), ``rolling_rate`` (Eq:Thedeltafunction), ``assistive_command``
-   (Eq:Geoemtricocontrolvector with Eq:Thegammafunction and Eq:Alphageodesicarclength),
-   ``blend`` (Eq:theControllerMainDefi) and ``stability_bound_sq`` (the corrected form of
-   Eq:TransformNewInqControllerStableBound). They implement the formulas as written, with the
-   errata E1-E5 of ``controller-notes.md``:
+1. **The paper's control law**, one function per equation: ``incircle_radius`` (EQ:HeightQCO),
+   ``projection_angle`` (Eq:Finalcapparameters with Eq:FinalformulaguessSc), ``rolling_rate``
+   (Eq:Thedeltafunction), ``assistive_command`` (Eq:Geoemtricocontrolvector with
+   Eq:Thegammafunction and Eq:Alphageodesicarclength), ``blend`` (Eq:theControllerMainDefi) and
+   ``stability_bound_sq`` (Eq:TransformNewInqControllerStableBound, corrected), with the errata
+   E1-E5 of ``controller-notes.md``. Angles are clamped to the paper's domain [-pi/2, pi/2]; a
+   non-finite argument gives NaN results, never an exception.
+2. **The controller step** ``controller_step``: joystick mapping (choice 4), heading reference
+   and heading hold (choice 1), reverse, spin on the spot, neutral and faults (choice 6), and the
+   blend. It returns the blended target *before* the safety gate (``daemon.core.safety``), which
+   enforces the hard envelope (choice 3) and ramps every stop; it never raises.
 
-   - E1: R_i depends on |phi| and is computed as R_v/mu_r + R_v sin|phi| / (1 + sin|phi|), the
-     exact inradius of the paper's isosceles triangle, which stays accurate near |phi| = pi/2.
-   - E2: alpha_s carries the sign of the heading difference dpsi.
-   - E3: T is a speed scale in m/s.
-   - E4: rolling_rate compares |v_prev| with v_c (reverse).
-   - E5: ||u_c||^2 <= delta^2 [(1 + mu_r)^2 + (mu_r tan(zeta(pi/2)) / R_v)^2].
-
-   Angles (phi, dpsi) are clamped to [-pi/2, pi/2], the paper's domain. Any non-finite argument
-   gives NaN results (never an exception); rejecting such inputs is the job of layer 2.
-
-2. **The controller step** ``controller_step``: joystick mapping (controller-notes choice 4),
-   heading reference and heading hold (choice 1), reverse, spin on the spot, neutral and
-   faults (choice 6), and the blend. It returns the blended target *before* the safety gate
-   (``daemon.core.safety``), which enforces the hard envelope (choice 3) and ramps every stop.
-
-Units: SI everywhere (m, s, rad, m/s, rad/s); stick deflections are in [-1, 1].
-
-Presets
--------
-``PAPER`` keeps the paper's numbers: R_v = 0.133 m, sigma = 0.38, T = 2 m/s, lambda_t = 25.
-The paper gives no mu_r ("a small scaler"); PAPER uses mu_r = 0.1, the value of the reference
-table in controller-notes.md. It is also physically sensible: R_i >= R_v/mu_r = 1.33 m and the
-controller's path curvature u_omega_c / u_v_c = tan(zeta) / (R_i + R_v) is at most
-tan(zeta(pi/2)) mu_r / (R_v (1 + mu_r)) = 1.61 1/m (a 0.62 m turning radius, about the chair's
-own size) and about 0.45 1/m (2.2 m) at a 17 degree heading difference. v_m and n vary per run
-in the paper; PAPER states v_m = 2.0 m/s (one of the paper's v_m and the reference table's) and
-n = 2 (the paper gives no n).
-
-``DEFAULT`` is for driving a WHILL-class chair in SI units. With lambda_t = 25 and SI inputs,
-delta = u_vu / 25, so the controller's command is about 4 % of the user's and blending with
-n > 1 mostly just scales the chair down by 1/n (choice 2). DEFAULT therefore chooses:
-
-- lambda_t = 1 + mu_r = 1.05: at phi = 0 and below v_c, u_v_c = u_vu (1 + mu_r) / lambda_t = u_vu
-  exactly, so the blend does not slow straight driving; the controller's share then shapes the
-  turn (at a full 45 degree stick, u_omega_u = 1.06 rad/s and u_omega_c = 0.52 rad/s, so the
-  blend softens the user's turn rate at speed) and governs top speed (below).
-- mu_r = 0.05, chosen on the simulated routes (docs/evaluation.md: tuned on seeds 0-2, checked
-  on held-out seeds and with two driver models): half PAPER's, so the minimum incircle radius
-  R_v/mu_r is 2.66 m and the controller's tightest path curvature 0.84 1/m (a 1.19 m radius)
-  instead of 1.61 1/m. With mu_r = 0.1 the controller turned harder than the user-only mapping
-  at speed and the simulated driver weaved (path error +28 % against no assistance); with 0.05
-  it is -15 % on held-out seeds.
-- v_m = the forward speed limit of the stick mapping (6 km/h = 1.667 m/s), so v_c =
-  v_m (1 - sigma) = 1.03 m/s, and above v_c the exponential of Eq:Thedeltafunction acts as a
-  soft governor: with n = 2 and the stick full forward the blended speed settles where
-  v = (v_max + v_max exp(-(v - v_c)/T)) / 2, i.e. at about 1.49 m/s instead of 1.67 m/s.
-- sigma = 0.38 and T = 2 m/s as the paper: both are already SI quantities (a ratio, a speed).
-- n = 2: an equal share, far from the upper end the paper's last remark warns about (large n
-  removes the user's authority).
-
-
-Controller-layer choices (beyond the notes)
--------------------------------------------
-- Heading hold (``heading_hold``): while |phi| <= ``hold_deadband_rad`` the reference psi_ref is
-  latched at the yaw of the first such step and dpsi = wrap(psi_ref - psi). The held error is
-  limited to ``hold_max_error_rad`` by dragging psi_ref along ("leash"), so a chair knocked off
-  its line is corrected by at most that angle, never by a large turn the user did not ask for,
-  and the limit introduces no jump. Leaving the deadband, a neutral stick, assistance off and a
-  fault all release the latch.
-- Linear zone of zeta (``zeta_linear_zone_rad`` = d0): zeta grows like 2 sqrt(|dpsi| / pi)
-  near 0 (infinite slope), so a heading-hold loop around dpsi = 0 would chatter. For
-  |dpsi| < d0 the controller uses the chord zeta(d0) |dpsi| / d0 (signed like dpsi) instead of
-  zeta(dpsi); the chord meets the curve at d0 (continuous), lies below it (zeta is concave on
-  the domain, so every bound above still holds) and makes u_omega_c Lipschitz in dpsi. d0 = 0
-  is the paper exactly (PAPER_CONFIG).
-- Spin on the spot: with the stick sideways, u_vu -> 0, so delta -> 0 and the controller's
-  share vanishes; the plain blend would leave the user only 1/n of the yaw rate. Inside the
-  wedge |phi| >= ``spin_blend_start_rad`` the reliance n is reduced smoothly to
-  n_eff = 1 + (n - 1)(1 - s), s = smoothstep((|phi| - start) / (pi/2 - start)), so at
-  |phi| = pi/2 the command is the user's own, |u_omega| = omega_max |Side| <= omega_max, and
-  elsewhere it is still a blend (between user and controller). This is a safety choice outside
-  the paper's domain and applies to every preset, like the safety envelope.
-- Reverse (Forward < 0): the controller is evaluated on |u_vu| with the stick angle
-  atan2(-Side, |Forward|) (the rear half mirrored onto the front, never extrapolated past
-  pi/2), and its speed is given the sign of u_vu. u_omega_c keeps the sign of dpsi, so stick
-  back-left turns counter-clockwise like the user-only mapping omega_max * (-Side), and a
-  heading-hold correction turns the right way whichever way the chair rolls.
+Presets: ``PAPER`` (the paper's numbers) and ``DEFAULT`` (a WHILL-class chair in SI units).
+Units: SI everywhere; stick deflections in [-1, 1]. The errata, the presets' choices and the
+controller-layer choices (heading hold, the linear zone of zeta, spin on the spot, reverse) are
+specified in docs/controller.md.
 """
 
 from __future__ import annotations
@@ -140,7 +71,7 @@ class ControllerParams:
     - ``n``: reliance on the controller [1] (Eq:theControllerMainDefi), n = 1 is the user alone;
       at most 25.5 because it travels as uint8 at 0.1 resolution on the bus.
 
-    The class defaults are the ``DEFAULT`` preset (see the module docstring).
+    The class defaults are the ``DEFAULT`` preset (see docs/controller.md).
     """
 
     R_v: float = param(0.133, unit="m", lo=0.01, hi=1.0, doc="virtual wheel radius R_v")
@@ -171,10 +102,10 @@ class ControllerParams:
 
 
 PAPER = ControllerParams(R_v=0.133, mu_r=0.1, sigma=0.38, T=2.0, lambda_t=25.0, v_m=2.0, n=2.0)
-"""The paper's numbers (mu_r, v_m and n are not fixed by the paper: see the module docstring)."""
+"""The paper's numbers (mu_r, v_m and n are not fixed by the paper: see docs/controller.md)."""
 
 DEFAULT = ControllerParams()
-"""SI-meaningful assistance for a WHILL-class chair (reasoning in the module docstring)."""
+"""SI-meaningful assistance for a WHILL-class chair (reasoning in docs/controller.md)."""
 
 PRESETS: dict[str, ControllerParams] = {"paper": PAPER, "default": DEFAULT}
 
@@ -551,7 +482,7 @@ def controller_step(
     psi(t); ``assist``: the controller is engaged (False: the user-only command exactly).
     Never raises; a non-finite input (or, defensively, a non-finite result) gives
     ``fault=True`` and the STOP target; a stick inside the radial deadband gives
-    ``neutral=True`` and the STOP target. See the module docstring for the choices.
+    ``neutral=True`` and the STOP target. See docs/controller.md for the choices.
     """
     isfinite = math.isfinite
     psi_ref = state.psi_ref_rad

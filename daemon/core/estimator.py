@@ -1,68 +1,18 @@
 """Chair state estimate: linear velocity v_v, heading psi and yaw rate psi' from encoders and gyro.
 
-The controller needs v_v (its rolling rate, Eq:Thedeltafunction, uses v_v(t-1): the service hands
-the controller the estimate of the previous tick) and psi (the heading difference of
-Eq:FinalformulaguessSc, heading hold in controller-notes.md choice 1). The vehicle model is the
-paper's unicycle (Eq:Kinematicofvehicle) with the wheel matrix read in rim speeds:
+The controller needs v_v (its rolling rate, Eq:Thedeltafunction, uses v_v(t-1)) and psi (the
+heading difference of Eq:FinalformulaguessSc, heading hold in controller-notes.md choice 1). The
+vehicle model is the paper's unicycle (Eq:Kinematicofvehicle) read in rim speeds:
 v_v = (v_r + v_l) / 2, psi'_odo = (v_r - v_l) / l, v_i = R_i * theta_i'.
 
-This module is pure: no I/O, no clock. Every sample carries its own receive timestamp ``t_us``
-(integer microseconds) and every update returns a new state plus a status saying what was done
-with the sample; nothing raises on non-finite or out-of-range data.
-
-Encoders (``on_encoders``)
-    The bus carries each wheel's absolute angle modulo 2 pi. Consecutive angles are differenced and
-    the difference wrapped into (-pi, pi]; that is unambiguous only while the true increment stays
-    below pi, i.e. while ``max_wheel_speed_radps * dt < pi``. So a sample further than
-    ``encoder_gap_limit_us`` (at most 0.9 pi / max_wheel_speed) from the last accepted one is not
-    integrated but taken as a new reference (status GAP). An increment implying a wheel speed
-    above ``max_wheel_speed_radps`` (about twice the chair's top speed, which no wheel can reach)
-    is rejected (IMPLAUSIBLE_JUMP), the reference is kept, and the implied speed is reported for the
-    service's latching fault; a persistent offset therefore ends in a GAP re-reference once the
-    gap limit has passed. Samples are ordered by timestamp only: an older one is OUT_OF_ORDER, an
-    equal one is a DUPLICATE. Repeated *angles* are not duplicates: a chair at standstill
-    legitimately sends the same angles frame after frame.
-
-    ``WheelSpeeds`` frames are deliberately not an input. They are the motor controller's own
-    estimate (unknown filter and latency); mixing them in would make the angle path and the
-    reported speeds one measurement instead of two. Kept independent, they stay available to the
-    service as a cross-check on this estimate.
-
-Velocity (first-order low-pass, backward Euler at each frame's own dt)
-    Per wheel, ``w += (dtheta - w * dt) / (tau + dt)`` with tau = ``velocity_filter_tau_s``: the
-    exact discretisation of ``tau w' + w = theta'`` for an irregular sample interval. Lag: tau plus
-    half a frame (the finite difference), 55 ms with the defaults (50 ms, 10 ms frames). Because
-    the update is driven by angle increments, errors in the angle or in the timestamps telescope
-    instead of accumulating: if the angles are sampled on a regular clock but received with
-    timestamp jitter |j| <= J, the speed error stays within 2 J |w| / tau (8 % of the speed for
-    J = 2 ms); angle quantisation q gives at most q / tau (0.002 rad/s per wheel, 0.27 mm/s).
-    Body speed and odometry yaw rate are formed from the filtered wheel speeds, so they share the
-    lag; the odometry heading integrates the raw increments (no filter lag in psi).
-
-Heading (complementary filter) and gyro bias
-    Neither sensor measures psi itself, only its rate, so fusion is about which rate to believe at
-    which time scale. The gyro sees what the wheels cannot (wheel slip, caster drag, the veer on a
-    cross-slope that heading hold exists to correct) but carries a bias; odometry has no bias but is
-    blind to slip and scales with the track-width error. The filter integrates the bias-corrected
-    gyro (trapezoid rule at each frame's own dt) and pulls psi toward the odometry heading with a
-    crossover time constant ``heading_crossover_s`` (psi' = (g - b) + (psi_odo - psi) / tau_c): a
-    residual bias b then costs at most tau_c * b of heading instead of growing without bound, and
-    odometry errors shorter than tau_c are rejected. A Kalman filter would replace that one
-    interpretable constant by noise models for slip, scrub and bias random walk that are not known
-    for this chair and vary with the floor; and letting it observe the bias while moving would let
-    slip leak into the bias. Instead the bias is observed where it is unambiguous: at standstill
-    (both filtered wheel speeds below ``standstill_wheel_radps`` for ``standstill_hold_s``), as a
-    running mean at first and then a slow low-pass (``gyro_bias_tau_s``). While both wheels are
-    still the heading follows odometry (a zero-angular-rate update), so a not yet converged bias
-    cannot turn the heading of a chair that stands still. The bias is frozen while moving.
-
-Degraded (odometry-only) mode
-    The service decides when the gyro is not to be trusted (stale, stuck, saturated, disagreeing)
-    and passes that decision as ``use_gyro`` to both ``on_gyro`` and ``estimate``. With
-    ``use_gyro=False`` a gyro frame still refreshes the gyro's age and filtered rate (so the service
-    can see it recover) but the heading is advanced by the odometry increment instead, and the bias
-    is not learnt. The reported heading always adds the odometry increment since the last gyro
-    frame, so it never freezes while the gyro is silent and has no step when the mode switches.
+Guarantees: pure (no I/O, no clock); every sample carries its own receive timestamp ``t_us``
+(integer microseconds) and every update returns a new state plus a :class:`SampleStatus` saying
+what was done with it; nothing raises on non-finite or out-of-range data, and every float of an
+:class:`Estimate` is finite. ``on_encoders`` differences the wheel angles (a gap re-references,
+an implausible jump is rejected), low-passes the wheel speeds; ``on_gyro`` fuses the gyro with
+odometry in a complementary filter and learns its bias at standstill only; ``estimate`` reports
+the state at a given time. ``use_gyro=False`` is the service's degraded, odometry-only mode.
+The filters, their error bounds and the reasons for them are specified in docs/estimator.md.
 """
 
 from __future__ import annotations
@@ -318,7 +268,7 @@ def _geometry_ok(vehicle: Vehicle) -> bool:
 
 
 def _low_pass_increment(filtered: float, increment: float, dt_s: float, tau_s: float) -> float:
-    """Backward-Euler step of tau x' + x = increment / dt (see the module docstring)."""
+    """Backward-Euler step of tau x' + x = increment / dt (see docs/estimator.md)."""
     return filtered + (increment - filtered * dt_s) / (tau_s + dt_s)
 
 
