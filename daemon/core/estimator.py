@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 from daemon.core.params import param
 from daemon.core.units import wrap_angle_rad
-from daemon.core.vehicle import Vehicle
+from daemon.core.vehicle import Vehicle, geometry_usable
 
 _US_PER_S = 1_000_000
 # A wrapped angle off the bus lies in [-pi, pi]; allow a few counts of the 0.0001 rad resolution
@@ -262,11 +262,6 @@ def _is_bus_angle(angle_rad: float) -> bool:
     return math.isfinite(angle_rad) and abs(angle_rad) <= math.pi + _ANGLE_SLACK_RAD
 
 
-def _geometry_ok(vehicle: Vehicle) -> bool:
-    values = (vehicle.track_m, vehicle.left_radius_m, vehicle.right_radius_m)
-    return all(math.isfinite(v) and v > 0.0 for v in values)
-
-
 def _low_pass_increment(filtered: float, increment: float, dt_s: float, tau_s: float) -> float:
     """Backward-Euler step of tau x' + x = increment / dt (see docs/estimator.md)."""
     return filtered + (increment - filtered * dt_s) / (tau_s + dt_s)
@@ -326,7 +321,7 @@ def on_encoders(
         _is_timestamp(t_us)
         and _is_bus_angle(left_angle_rad)
         and _is_bus_angle(right_angle_rad)
-        and _geometry_ok(vehicle)
+        and geometry_usable(vehicle)
     ):
         return EncoderUpdate(state, SampleStatus.INVALID)
     if enc.t_us is None:

@@ -59,6 +59,20 @@ def spec_of(field: dataclasses.Field[Any]) -> ParamSpec | None:
     return spec if isinstance(spec, ParamSpec) else None
 
 
+def range_of(cls: type, name: str) -> tuple[float | None, float | None]:
+    """The declared (lo, hi) of field ``name`` of the ``param``-declared dataclass ``cls``.
+
+    For code that needs a bound at run time: it reads the declaration instead of repeating the
+    number. Raises ``KeyError`` for a field that has no declaration (a programming error).
+    """
+    for field in dataclasses.fields(cls):
+        if field.name == name:
+            spec = spec_of(field)
+            if spec is not None:
+                return spec.lo, spec.hi
+    raise KeyError(f"{cls.__name__}.{name} has no param(...) declaration")
+
+
 def widest_hi(spec: ParamSpec) -> float | None:
     """The largest value any configuration may give: ``sim_hi`` where declared, else ``hi``."""
     if spec.sim_hi is None or spec.hi is None:

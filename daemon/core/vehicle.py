@@ -9,6 +9,7 @@ the nominal radius times a per-wheel calibration multiplier (as ROS 2's diff_dri
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from daemon.core.command import Command
@@ -42,6 +43,12 @@ class Vehicle:
     @property
     def right_radius_m(self) -> float:
         return self.wheel_radius_m * self.right_radius_multiplier
+
+
+def geometry_usable(vehicle: Vehicle) -> bool:
+    """Track and both effective radii finite and positive: the conversions below are defined."""
+    values = (vehicle.track_m, vehicle.left_radius_m, vehicle.right_radius_m)
+    return all(math.isfinite(x) and x > 0.0 for x in values)
 
 
 def wheel_speeds_radps(command: Command, vehicle: Vehicle) -> tuple[float, float]:

@@ -4,7 +4,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from daemon.core.command import Command
-from daemon.core.vehicle import Vehicle, body_from_wheels, wheel_speeds_radps
+from daemon.core.vehicle import Vehicle, body_from_wheels, geometry_usable, wheel_speeds_radps
 
 finite = st.floats(min_value=-10.0, max_value=10.0, allow_nan=False)
 
@@ -26,3 +26,12 @@ def test_round_trip(v: float, w: float, ml: float, mr: float) -> None:
     back = body_from_wheels(*wheel_speeds_radps(Command(v, w), veh), veh)
     assert math.isclose(back.v_mps, v, abs_tol=1e-9)
     assert math.isclose(back.omega_radps, w, abs_tol=1e-9)
+
+
+def test_geometry_usable_needs_finite_positive_track_and_radii() -> None:
+    assert geometry_usable(Vehicle())
+    for bad in (0.0, -0.5, math.nan, math.inf):
+        assert not geometry_usable(Vehicle(track_m=bad))
+        assert not geometry_usable(Vehicle(wheel_radius_m=bad))
+    assert not geometry_usable(Vehicle(left_radius_multiplier=0.0))
+    assert not geometry_usable(Vehicle(right_radius_multiplier=math.nan))

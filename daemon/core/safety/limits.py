@@ -14,7 +14,7 @@ import enum
 import math
 from dataclasses import dataclass
 
-from daemon.core.params import param
+from daemon.core.params import param, range_of
 
 MIN_STEP_S = 1e-6
 """Shorter steps (below the 1 us timestamp resolution) count as no progress."""
@@ -151,13 +151,15 @@ def scale_limits(limits: Limits, *, speed: float, yaw: float, accel: float) -> L
     Speeds (forward, reverse, wheel and spin rim) scale with ``speed``, the yaw rate with
     ``yaw``, the accelerations with ``accel``, the stop deceleration included, so that
     stop_decel <= max_linear_decel still holds. Lateral acceleration (a tipping bound) and jerk
-    stay: a profile only ever tightens. Scales outside (0, 1] or non-finite are taken as 1.
+    stay: a profile only ever tightens. Scales outside (0, 1] or non-finite are taken as 1; an
+    acceleration never scales below its declared ``lo``.
     """
 
     def clean(scale: float) -> float:
         return scale if math.isfinite(scale) and 0.0 < scale <= 1.0 else 1.0
 
     s, y, a = clean(speed), clean(yaw), clean(accel)
+    floor = _ACCEL_FLOORS
     return dataclasses.replace(
         limits,
         max_forward_mps=limits.max_forward_mps * s,
@@ -165,11 +167,36 @@ def scale_limits(limits: Limits, *, speed: float, yaw: float, accel: float) -> L
         max_wheel_rim_mps=limits.max_wheel_rim_mps * s,
         max_spin_rim_mps=limits.max_spin_rim_mps * s,
         max_yaw_rate_radps=limits.max_yaw_rate_radps * y,
-        max_linear_accel_mps2=max(limits.max_linear_accel_mps2 * a, 0.05),
-        max_linear_decel_mps2=max(limits.max_linear_decel_mps2 * a, 0.1),
-        max_angular_accel_radps2=max(limits.max_angular_accel_radps2 * a, 0.1),
-        stop_decel_mps2=max(limits.stop_decel_mps2 * a, 0.1),
+        max_linear_accel_mps2=max(limits.max_linear_accel_mps2 * a, floor.linear_accel),
+        max_linear_decel_mps2=max(limits.max_linear_decel_mps2 * a, floor.linear_decel),
+        max_angular_accel_radps2=max(limits.max_angular_accel_radps2 * a, floor.angular_accel),
+        stop_decel_mps2=max(limits.stop_decel_mps2 * a, floor.stop_decel),
     )
+
+
+def _declared_lo(name: str) -> float:
+    lo, _ = range_of(Limits, name)
+    if lo is None:
+        raise KeyError(f"Limits.{name} declares no lower bound")
+    return lo
+
+
+@dataclass(frozen=True, slots=True)
+class _AccelFloors:
+    """The lowest accelerations a profile may scale to: their declared ``lo``."""
+
+    linear_accel: float
+    linear_decel: float
+    angular_accel: float
+    stop_decel: float
+
+
+_ACCEL_FLOORS = _AccelFloors(
+    linear_accel=_declared_lo("max_linear_accel_mps2"),
+    linear_decel=_declared_lo("max_linear_decel_mps2"),
+    angular_accel=_declared_lo("max_angular_accel_radps2"),
+    stop_decel=_declared_lo("stop_decel_mps2"),
+)
 
 
 class EnvelopeLimit(enum.StrEnum):

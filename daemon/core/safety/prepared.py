@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from daemon.core.params import spec_of, widest_hi
 from daemon.core.safety.axis import AxisLimits
 from daemon.core.safety.limits import Limits, check_consistency
-from daemon.core.vehicle import Vehicle
+from daemon.core.vehicle import Vehicle, geometry_usable
 
 # The widest ranges any configuration can reach (simulation.lift_limits included): the gate
 # cannot know whether it drives a chair; the chair's maxima are enforced at load.
@@ -38,8 +38,8 @@ def limits_usable(limits: Limits) -> bool:
 
 
 def vehicle_usable(vehicle: Vehicle) -> bool:
-    values = (vehicle.track_m, vehicle.left_radius_m, vehicle.right_radius_m)
-    return all(math.isfinite(x) and x > 0.0 for x in values)
+    """The geometry the gate can convert with (``daemon.core.vehicle.geometry_usable``)."""
+    return geometry_usable(vehicle)
 
 
 @dataclass(frozen=True, slots=True)
