@@ -16,9 +16,13 @@ setup: $(BIN)/wheelassist
 demo: setup
 	$(BIN)/wheelassist sim
 
+# The import contract (pyproject.toml [tool.importlinter], docs/architecture.md) and the rule
+# tests of tests/lint (no import cycle, a stdlib-only core, no function over 100 lines).
 lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/lint-imports --no-cache --no-logo
+	$(BIN)/pytest -q -p no:cacheprovider tests/lint
 
 typecheck: setup
 	$(BIN)/mypy

@@ -28,8 +28,8 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-MAX_DURATION_S = 86_400.0
-"""A day of driving, simulated or real: a longer run or a fault later than that is a typo."""
+from daemon.tools.sim.bounds import MAX_DURATION_S
+
 MAX_SEED = 2**32 - 1
 MAX_SEEDS = 1000
 """Seeds per route and v_m in ``evaluate`` (each is two drives): past this, hours of runs."""

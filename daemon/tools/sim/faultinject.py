@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from daemon.cliargs import MAX_DURATION_S
+from daemon.tools.sim.bounds import MAX_DURATION_S
 from drivers.whill_sim.model import ImuFault, MotorFault, Wheel
 from drivers.whill_sim.node import FrameFault
 

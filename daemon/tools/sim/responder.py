@@ -38,9 +38,9 @@ from typing import Any
 import can
 import numpy as np
 
-from daemon.cliargs import MAX_DURATION_S
 from daemon.config.loader import ConfigError
 from daemon.exitcodes import ExitCode
+from daemon.tools.sim.bounds import MAX_DURATION_S
 from daemon.tools.sim.routes import RouteFollower, ScriptedJoystick, spiral_route, viviani_route
 from drivers.can.bus import (
     AsyncFrameSource,

@@ -1,0 +1,10 @@
+"""The bounds of a simulated run, one definition shared by the command line's parser
+(``daemon.cliargs``) and the tools that check their callers' values again (the fault specs of
+``faultinject``, the ``responder``'s duration). Standard library only, imports nothing."""
+
+from __future__ import annotations
+
+MAX_DURATION_S = 86_400.0
+"""A day of driving, simulated or real: a longer run or a fault later than that is a typo."""
+
+__all__ = ["MAX_DURATION_S"]
