@@ -199,6 +199,21 @@ class Service:
         tests."""
         self.recorder_closed_in_time = True
 
+    @property
+    def stamp_floor_us(self) -> int:
+        """No frame taken in is stamped earlier than this: the last tick (see ``_ingest``)."""
+        return self._stamp_floor_us
+
+    @property
+    def frame_source(self) -> AsyncFrameSource | None:
+        """The reader of the open bus (None while it is closed)."""
+        return self._source
+
+    @property
+    def frame_sender(self) -> FrameSender | None:
+        """The sender of the open bus (None before it is first opened)."""
+        return self._sender
+
     # ----------------------------------------------------------------------- bus handling
 
     def _open(self) -> None:
@@ -248,8 +263,7 @@ class Service:
         older than the file's first one to the file's start). Stamps are strictly increasing
         (1 us apart where the floor bunches frames): the estimator drops a sample stamped
         like the one before as a duplicate, and dropped encoder samples would make the next
-        one's angle step read as an implausible jump (a stalled loop latched
-        ENCODER_IMPLAUSIBLE and stopped a chair in the HIL guest).
+        one's angle step read as an implausible jump.
         """
         src = self._source
         if src is None:

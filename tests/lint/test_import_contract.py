@@ -10,6 +10,7 @@ what broke."""
 
 from __future__ import annotations
 
+import ast
 import shutil
 import subprocess
 import sys
@@ -218,3 +219,23 @@ def test_an_import_cycle_breaks_the_contract(tmp_path: Path) -> None:
     assert "No cycle between sibling packages or modules BROKEN" in result.stdout
     found = cycles(build_graph(tree), ignored_imports(tree))
     assert any({"daemon.config.settings", "daemon.config.sections"} <= set(c) for c in found), found
+
+
+def test_the_packages_never_load_code_from_tests() -> None:
+    """The installed packages work without a checkout: no import of ``tests`` or its helpers,
+    no module loaded by file path."""
+    helpers = {p.stem for p in (ROOT / "tests" / "support").glob("*.py")} | {"tests", "conftest"}
+    offenders = []
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                names: list[str] = []
+                if isinstance(node, ast.Import):
+                    names = [alias.name for alias in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                    names = [node.module]
+                elif isinstance(node, ast.Attribute) and node.attr == "spec_from_file_location":
+                    names = ["importlib.util.spec_from_file_location"]
+                bad = [n for n in names if n.split(".")[0] in helpers or "file_location" in n]
+                offenders += [f"{path.relative_to(ROOT)}:{node.lineno} {n}" for n in bad]
+    assert offenders == [], "\n".join(offenders)

@@ -1,12 +1,13 @@
 """``wheelassist bench [--quick] [--out FILE.json]``: the benchmark suite of
-``daemon/tools/bench/``.
+``daemon.tools.bench``, part of the installed package.
 
 Measures wheelassist against the naive python-can + cantools baseline in one run on this
-machine and writes one flat JSON object (keys documented in docs/bench.md), plus a PNG of
-the scaling figure next to it. Benchmarks report; the exit status is 0 whenever every figure
-was produced, 1 when the suite could not run (``daemon/tools/bench/`` missing, a run failed);
-``--out`` is
-checked (directory, ``.json``) by the parser before anything runs (``daemon.cliargs``).
+machine and writes one flat JSON object (keys documented in docs/bench.md), plus a PNG of the
+scaling figure next to it. The one check that needs the project's User-Mode-Linux guest (kernel
+filters) reports ``skipped: ...`` where there is none, e.g. when installed from a wheel.
+Benchmarks report; the exit status is 0 whenever every figure was produced, 1 when a run failed
+or the JSON could not be written; ``--out`` is checked (directory, ``.json``) by the parser
+before anything runs (``daemon.cliargs``).
 """
 
 from __future__ import annotations

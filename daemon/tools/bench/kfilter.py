@@ -1,7 +1,8 @@
 """Kernel receive filters, checked functionally on real SocketCAN (never timed).
 
 The host kernel has no AF_CAN; the check runs in the project's User-Mode-Linux guest
-(``tests/support/umlrunner.py``), where timing means nothing (a UML kernel is an ordinary process),
+(``daemon.tools.bench.uml``; from a wheel, without the guest, the check reports
+``skipped: ...``), where timing means nothing (a UML kernel is an ordinary process),
 so only *what arrives* is checked: the daemon's bus, opened by ``drivers.can.bus.open_bus`` with
 the receiver's identifiers exactly as the service opens it, reads the raw socket below
 python-can's software filtering, while a second socket sends foreign frames, the chair's
@@ -13,11 +14,11 @@ the E2E checks), and an unfiltered socket sees everything (the frames were reall
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
-from pathlib import Path
 from typing import Any
+
+from daemon.tools.bench import uml
 
 FOREIGN = 150
 OWN = 50
@@ -79,18 +80,6 @@ print(json.dumps({
 """
 
 
-def _umlrunner() -> Any:
-    path = Path(__file__).resolve().parents[3] / "tests" / "support" / "umlrunner.py"
-    if not path.is_file():
-        return None
-    spec = importlib.util.spec_from_file_location("umlrunner", path)
-    if spec is None or spec.loader is None:
-        return None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def run(timeout_s: float = 90.0) -> dict[str, Any]:
     """``result``: "pass", "fail..." or "skipped: why"; the counts (None unless the guest
     reported them)."""
@@ -99,14 +88,11 @@ def run(timeout_s: float = 90.0) -> dict[str, Any]:
 
 
 def _run(timeout_s: float) -> dict[str, Any]:
-    runner = _umlrunner()
-    if runner is None:
-        return {"result": "skipped: tests/support/umlrunner.py not found"}
-    ok, why = runner.uml_available()
+    ok, why = uml.uml_available()
     if not ok:
         return {"result": f"skipped: {why}"}
     script = GUEST % {"foreign": FOREIGN, "own": OWN, "garbage": GARBAGE}
-    proc = runner.run_in_uml([sys.executable, "-c", script], timeout_s=timeout_s)
+    proc = uml.run_in_uml([sys.executable, "-c", script], timeout_s=timeout_s)
     if proc.returncode != 0:
         tail = (proc.stderr or "").strip().splitlines()[-3:]
         return {"result": f"fail: guest exit {proc.returncode}: {' | '.join(tail)}"}

@@ -50,6 +50,7 @@ from typing import Any, NoReturn
 import can
 import numpy as np
 
+from daemon.exitcodes import ExitCode
 from daemon.tools.bench.replaybench import drive_script
 from daemon.tools.bench.stats import distribution
 from daemon.tools.bench.traffic import CHAIR_PERIOD_US, ChairThread, Flooder, monotonic_us
@@ -135,7 +136,7 @@ def _wheelassist(cfg: Any, log: TickLog, joystick_id: int, wheel_id: int) -> Har
     class TimedService(service_module.Service):
         def _open(self) -> None:
             super()._open()
-            source, sender = self._source, self._sender
+            source, sender = self.frame_source, self.frame_sender
             assert source is not None and sender is not None
             poll, send = source.poll, sender.send
             state_of = self.core
@@ -144,7 +145,7 @@ def _wheelassist(cfg: Any, log: TickLog, joystick_id: int, wheel_id: int) -> Har
 
             def timed_poll() -> Any:
                 items = poll()
-                floor_us = service._stamp_floor_us  # the stamp the core will see (_ingest)
+                floor_us = service.stamp_floor_us  # the least stamp the core will see
                 for item in items:
                     if type(item) is Frame and item.arbitration_id == joystick_id:
                         log.joystick_frame(max(item.t_us, floor_us), item.bus_timestamp_us)
@@ -301,6 +302,55 @@ def summarise(log: TickLog, lo: int, hi: int, period_us: int) -> dict[str, Any]:
     }
 
 
+def _measure(
+    harness: Harness,
+    log: TickLog,
+    chair_bus: can.BusABC,
+    node: WhillNode,
+    flooder: Flooder,
+    segments: list[dict[str, Any]],
+    period_us: int,
+    warmup_s: float,
+) -> dict[str, Any]:
+    """Start the chair and the flooder once the daemon ticks, then measure each segment."""
+    if not log.anchor.wait(10.0):
+        raise RuntimeError("the daemon did not tick within 10 s")
+    now = monotonic_us()
+    first = log.anchor_us + CHAIR_PHASE_US
+    steps = max(0, -(-(now + 20_000 - first) // CHAIR_PERIOD_US))
+    chair = ChairThread(chair_bus, node, first + steps * CHAIR_PERIOD_US)
+    chair.start()
+    flooder.start()
+    harness_idents = {
+        t.ident for t in (chair, flooder, threading.current_thread()) if t.ident is not None
+    }
+    time.sleep(warmup_s)
+    out: dict[str, Any] = {"segments": {}}
+    for i, seg in enumerate(segments):
+        flooder.set(seg["flood_fps"], seg["mode"])
+        time.sleep(seg["settle_s"])
+        a = Snapshot(harness_idents)
+        lo = len(log.index)
+        sent_a = flooder.sent
+        time.sleep(seg["duration_s"])
+        hi = len(log.index)
+        b = Snapshot(harness_idents)
+        figures = summarise(log, lo, hi, period_us)
+        figures.update(_cpu_between(a, b))
+        window_s = (b.wall_ns - a.wall_ns) / 1e9
+        figures["window_s"] = window_s
+        figures["flood_fps_achieved"] = (flooder.sent - sent_a) / window_s
+        if i == 0:
+            out["process_rss_mb"] = rss_mb()
+        out["segments"][seg["name"]] = figures
+    flooder.set(0.0)
+    out["chair_late_bursts"] = chair.late_bursts
+    out["chair_frames_sent"] = chair.frames_sent
+    chair.stop.set()
+    flooder.stop.set()
+    return out
+
+
 def run(
     impl: str,
     hz: float,
@@ -359,7 +409,9 @@ def run(
 
     def control() -> None:
         try:
-            result.update(_control(harness, log, chair_bus, node, flooder, segments, period_us))
+            result.update(
+                _measure(harness, log, chair_bus, node, flooder, segments, period_us, warmup_s)
+            )
             result["warmup_s"] = warmup_s
             result["rss_mb"] = result["process_rss_mb"] - harness_rss
         except BaseException as exc:  # reported in the JSON; the run still ends
@@ -368,53 +420,7 @@ def run(
         # controlled stop (nothing after this point is measured).
         emit(json.dumps(result))
         sys.stdout.flush()
-        os._exit(0 if "error" not in result else 1)
-
-    def _control(
-        harness: Harness,
-        log: TickLog,
-        chair_bus: can.BusABC,
-        node: WhillNode,
-        flooder: Flooder,
-        segments: list[dict[str, Any]],
-        period_us: int,
-    ) -> dict[str, Any]:
-        if not log.anchor.wait(10.0):
-            raise RuntimeError("the daemon did not tick within 10 s")
-        now = monotonic_us()
-        first = log.anchor_us + CHAIR_PHASE_US
-        steps = max(0, -(-(now + 20_000 - first) // CHAIR_PERIOD_US))
-        chair = ChairThread(chair_bus, node, first + steps * CHAIR_PERIOD_US)
-        chair.start()
-        flooder.start()
-        harness_idents = {
-            t.ident for t in (chair, flooder, threading.current_thread()) if t.ident is not None
-        }
-        time.sleep(warmup_s)
-        out: dict[str, Any] = {"segments": {}}
-        for i, seg in enumerate(segments):
-            flooder.set(seg["flood_fps"], seg["mode"])
-            time.sleep(seg["settle_s"])
-            a = Snapshot(harness_idents)
-            lo = len(log.index)
-            sent_a = flooder.sent
-            time.sleep(seg["duration_s"])
-            hi = len(log.index)
-            b = Snapshot(harness_idents)
-            figures = summarise(log, lo, hi, period_us)
-            figures.update(_cpu_between(a, b))
-            window_s = (b.wall_ns - a.wall_ns) / 1e9
-            figures["window_s"] = window_s
-            figures["flood_fps_achieved"] = (flooder.sent - sent_a) / window_s
-            if i == 0:
-                out["process_rss_mb"] = rss_mb()
-            out["segments"][seg["name"]] = figures
-        flooder.set(0.0)
-        out["chair_late_bursts"] = chair.late_bursts
-        out["chair_frames_sent"] = chair.frames_sent
-        chair.stop.set()
-        flooder.stop.set()
-        return out
+        os._exit(ExitCode.OK if "error" not in result else ExitCode.FAILURE)
 
     threading.Thread(target=control, name="bench-control", daemon=True).start()
     try:
@@ -424,7 +430,7 @@ def run(
         result.setdefault("error", f"daemon: {type(exc).__name__}: {exc}")
     emit(json.dumps(result))
     sys.stdout.flush()
-    os._exit(1)
+    os._exit(ExitCode.FAILURE)
 
 
 FIFO_PRIORITY = 20

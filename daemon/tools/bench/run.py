@@ -141,19 +141,15 @@ def _both(out: dict[str, Any], key: str, wa: Any, bl: Any) -> None:
     out[f"{key}.ratio"] = ratio_of(wa, bl)
 
 
-def run(quick: bool, out_path: Path, log: Callable[[str], None] = print) -> dict[str, Any]:
-    started = time.monotonic()
-    out: dict[str, Any] = {
-        "bench.mode": "quick" if quick else "full",
-        "bench.started_utc": datetime.now(UTC).isoformat(timespec="seconds"),
-    }
-    out.update(machine())
-
+def _codec_figures(out: dict[str, Any], quick: bool, log: Callable[[str], None]) -> None:
     log("codec: decode cost per frame")
     c = codecbench.run(frames=2000 if quick else 4000, repeats=9 if quick else 51)
     _both(out, "decode_ns_per_frame", c["decode.wheelassist"], c["decode.baseline"])
     _both(out, "receive_ns_per_frame", c["receive.wheelassist"], c["receive.baseline"])
 
+
+def _replay_figures(out: dict[str, Any], quick: bool, log: Callable[[str], None]) -> list[Path]:
+    """The recorded drive and its replays; the paths of the recording, for the paced runs."""
     session_s = 8.0 if quick else 1800.0
     log(f"replay: recorded drive of {2 * session_s:.0f} s (cached in {replaybench.cache_dir()})")
     paths = replaybench.ensure_recording(session_s)
@@ -171,21 +167,16 @@ def run(quick: bool, out_path: Path, log: Callable[[str], None] = print) -> dict
     out["replay_mismatches.baseline"] = bl.mismatches
     out["replay_core_frames_per_s.wheelassist"] = core.frames_per_s
     out["replay_core_mismatches.wheelassist"] = core.mismatches
+    return paths
 
-    log("paced: one tick per period against back to back (CPU time)")
-    out.update(
-        pacedbench.run(
-            paths,
-            hot_ticks=1600 if quick else 20_000,
-            paced_ticks=100 if quick else 1000,
-            cold_runs=50 if quick else 300,
-        )
-    )
 
+Runs = dict[tuple[str, int], Any]
+
+
+def _realtime_runs(quick: bool, log: Callable[[str], None]) -> Runs:
+    """Each daemon at 100 Hz through every traffic segment and at 500 Hz: {(impl, hz): doc}."""
     at_100, at_500, warmup = _segments(quick)
-    runs: dict[tuple[str, int], Any] = {
-        key: {"segments": {}} for key in ((i, hz) for i in IMPLS for hz in (100, 500))
-    }
+    runs: Runs = {key: {"segments": {}} for key in ((i, hz) for i in IMPLS for hz in (100, 500))}
     # The full run alternates the daemons window by window (ABBA order), each window in a
     # fresh process: a machine shared with other work changes its load over minutes, and
     # CPU time per unit of work with it (shared caches, SMT siblings), so both daemons must
@@ -204,7 +195,10 @@ def run(quick: bool, out_path: Path, log: Callable[[str], None] = print) -> dict
             if group[0]["name"] == "normal":
                 run_doc["rss_mb"] = doc["rss_mb"]
                 run_doc["process_rss_mb"] = doc["process_rss_mb"]
+    return runs
 
+
+def _realtime_figures(out: dict[str, Any], runs: Runs) -> None:
     def seg(impl: str, hz: int, name: str) -> dict[str, Any]:
         segment: dict[str, Any] = runs[(impl, hz)]["segments"][name]
         return segment
@@ -244,6 +238,28 @@ def run(quick: bool, out_path: Path, log: Callable[[str], None] = print) -> dict
             out[f"other_cpu_percent.{hz}hz.{name}.{impl}"] = segment["other_cpu_percent"]
             out[f"harness_cpu_percent.{hz}hz.{name}.{impl}"] = segment["harness_cpu_percent"]
             out[f"window_s.{hz}hz.{name}.{impl}"] = segment["window_s"]
+
+
+def run(quick: bool, out_path: Path, log: Callable[[str], None] = print) -> dict[str, Any]:
+    started = time.monotonic()
+    out: dict[str, Any] = {
+        "bench.mode": "quick" if quick else "full",
+        "bench.started_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+    out.update(machine())
+    _codec_figures(out, quick, log)
+    paths = _replay_figures(out, quick, log)
+    log("paced: one tick per period against back to back (CPU time)")
+    out.update(
+        pacedbench.run(
+            paths,
+            hot_ticks=1600 if quick else 20_000,
+            paced_ticks=100 if quick else 1000,
+            cold_runs=50 if quick else 300,
+        )
+    )
+
+    _realtime_figures(out, _realtime_runs(quick, log))
 
     log("kernel filters: functional check in the UML guest (not timed)")
     for key, value in kfilter.run().items():
