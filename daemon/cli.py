@@ -19,13 +19,9 @@ from daemon import __version__
 from daemon import cliargs as ca
 from daemon.exitcodes import ExitCode
 
-# The old names, for the subcommand modules that still import them (same values).
-EXIT_OK = ExitCode.OK
-EXIT_FAILURE = ExitCode.FAILURE
-EXIT_CONFIG = ExitCode.CONFIG
-EXIT_BUS = ExitCode.BUS
-
 Handler = Callable[[argparse.Namespace], int]
+AddParser = Callable[..., argparse.ArgumentParser]
+"""``add_parser`` of the subcommands (``ArgumentParser.add_subparsers()``)."""
 
 
 def _add_config_args(p: argparse.ArgumentParser) -> None:
@@ -70,20 +66,14 @@ _cmd_evaluate = _lazy("daemon.tools.evaluate.run")
 _cmd_bench = _lazy("daemon.tools.bench.cli")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="wheelassist",
-        description="Assistive-drive daemon for differential-drive wheelchairs over CAN.",
-        epilog="Exit codes: 0 ok, 1 failure, 2 usage/config error, 3 bus could not be opened.",
-    )
-    parser.add_argument("--version", action="version", version=f"wheelassist {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-
-    p = sub.add_parser("run", help="run the service on the configured CAN bus")
+def _add_run(add_parser: AddParser) -> None:
+    p = add_parser("run", help="run the service on the configured CAN bus")
     _add_config_args(p)
     p.set_defaults(handler=_cmd_run)
 
-    p = sub.add_parser(
+
+def _add_sim(add_parser: AddParser) -> None:
+    p = add_parser(
         "sim", help="drive the simulated WHILL along a route (the embedded default demo)"
     )
     _add_config_args(p)
@@ -118,7 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.set_defaults(handler=_cmd_sim)
 
-    p = sub.add_parser("check-config", help="validate a config file and exit")
+
+def _add_check_config(add_parser: AddParser) -> None:
+    p = add_parser("check-config", help="validate a config file and exit")
     p.add_argument("file")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument(
@@ -128,7 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(handler=_cmd_check_config)
 
-    p = sub.add_parser("responder", help="run the simulated WHILL on a real bus (vcan0, can0)")
+
+def _add_responder(add_parser: AddParser) -> None:
+    p = add_parser("responder", help="run the simulated WHILL on a real bus (vcan0, can0)")
     _add_config_args(p)
     p.add_argument("--interface", default=None, help="python-can interface (default: config)")
     p.add_argument("--channel", default=None, help="channel, e.g. vcan0")
@@ -139,7 +133,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=ca.seed, default=1)
     p.set_defaults(handler=_cmd_responder)
 
-    p = sub.add_parser("replay", help="re-run a recorded log through tick (and compare)")
+
+def _add_replay(add_parser: AddParser) -> None:
+    p = add_parser("replay", help="re-run a recorded log through tick (and compare)")
     p.add_argument("log", metavar="LOG", help="a python-can log: .blf .asc .log .csv .trc .mf4")
     _add_config_args(p)
     p.add_argument(
@@ -152,7 +148,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(handler=_cmd_replay)
 
-    p = sub.add_parser("evaluate", help="re-create the paper's experiment with a simulated driver")
+
+def _add_evaluate(add_parser: AddParser) -> None:
+    p = add_parser("evaluate", help="re-create the paper's experiment with a simulated driver")
     _add_config_args(p)
     p.add_argument("--route", action="append", choices=("viviani", "spiral"), default=None)
     p.add_argument("--route-file", metavar="CSV", help="waypoints, header x_m,y_m")
@@ -163,12 +161,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(handler=_cmd_evaluate)
 
-    p = sub.add_parser("bench", help="benchmark wheelassist against a naive baseline daemon")
+
+def _add_bench(add_parser: AddParser) -> None:
+    p = add_parser("bench", help="benchmark wheelassist against a naive baseline daemon")
     p.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     p.add_argument(
         "--out", type=ca.output_file(ca.SUMMARY_SUFFIXES), metavar="FILE.json", default="bench.json"
     )
     p.set_defaults(handler=_cmd_bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wheelassist",
+        description="Assistive-drive daemon for differential-drive wheelchairs over CAN.",
+        epilog="Exit codes: 0 ok, 1 failure, 2 usage/config error, 3 bus could not be opened.",
+    )
+    parser.add_argument("--version", action="version", version=f"wheelassist {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    _add_run(sub.add_parser)
+    _add_sim(sub.add_parser)
+    _add_check_config(sub.add_parser)
+    _add_responder(sub.add_parser)
+    _add_replay(sub.add_parser)
+    _add_evaluate(sub.add_parser)
+    _add_bench(sub.add_parser)
     return parser
 
 

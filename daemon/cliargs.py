@@ -8,9 +8,6 @@ prints with the option's name and the usage line, exiting 2 (``ExitCode.USAGE``)
     wheelassist sim: error: argument --duration: expected a finite number of seconds > 0
     (at most 86400), got 'inf'
 
-Without this a ``--duration inf`` was an OverflowError traceback, ``-1`` a run of no time with
-status 0, and a ``--summary-json`` into a missing directory a traceback after the whole run.
-
 Numbers: non-finite values are refused everywhere, as are zero or negative ones where they mean
 nothing, and values past a bound no use needs (a day of driving, a thousand seeds), which are
 typos. Output paths: a file's directory must exist and be writable, its suffix one the writer

@@ -39,6 +39,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from daemon.exitcodes import ExitCode
+
 MEMORY_LIMIT_MB = 256
 CPU_LIMIT_S = 3
 """CPU seconds a request may use in the child (its import before the request not counted)."""
@@ -185,17 +187,17 @@ def child_main(argv: Sequence[str] | None = None) -> int:
         request = (None, [], CPU_LIMIT_S)
         problem = problem or f"the reloader ran out of memory (limit {args.memory_mb} MiB)"
     if request is None:
-        return 0
+        return ExitCode.OK
     path, overrides, cpu_s = request
     if problem is not None:
         _answer(("refused", [problem], notes))
-        return 0
+        return ExitCode.OK
     try:
         _limit_cpu(cpu_s)
     except (ValueError, OSError) as exc:
         notes.append(f"the reloader runs without its CPU limit ({exc})")
     _answer((*_load(path, overrides, args.memory_mb), notes))
-    return 0
+    return ExitCode.OK
 
 
 # ------------------------------------------------------------------------------ parent

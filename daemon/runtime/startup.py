@@ -2,8 +2,7 @@
 
 The gate is installed by ``daemon.cli.main`` before anything else of ``run`` is imported, and
 never removed: a process that can still be stopped half-way through its cleanup is one that
-leaves an unfinished black-box file (a second SIGTERM used to kill the daemon while it closed
-the bus and the recorder). What a signal does depends on the phase:
+leaves an unfinished black-box file. What a signal does depends on the phase:
 
 - STARTING (imports, config, recorder, service construction): SIGINT/SIGTERM raise
   :class:`StopDuringStartup` in the main thread, which interrupts whatever start-up was doing
@@ -41,6 +40,8 @@ import sys
 from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import Any
+
+from daemon.exitcodes import ExitCode
 
 HANDLED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -210,6 +211,6 @@ def guarded(fn: Callable[[], int]) -> int:
                 file=sys.stderr,
                 flush=True,
             )
-        return 0
+        return ExitCode.OK
     finally:
         gate.seal()

@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from daemon.cli import EXIT_CONFIG, EXIT_OK, main
+from daemon.cli import main
 from daemon.config.settings import load_config
+from daemon.exitcodes import ExitCode
 from daemon.tools.evaluate.run import (
     REQUIRED_KEYS,
     group_means,
@@ -52,7 +53,7 @@ def test_end_to_end_no_plots(
     route_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "ev"
-    assert _run(route_file, out, "--no-plots") == EXIT_OK
+    assert _run(route_file, out, "--no-plots") == ExitCode.OK
     rows = json.loads((out / "results.json").read_text())
     assert len(rows) == 2
     for row in rows:
@@ -78,7 +79,7 @@ def test_end_to_end_no_plots(
 
 def test_end_to_end_with_plots(route_file: Path, tmp_path: Path) -> None:
     out = tmp_path / "ev"
-    assert _run(route_file, out) == EXIT_OK
+    assert _run(route_file, out) == ExitCode.OK
     pngs = sorted(p.name for p in out.glob("*.png"))
     assert pngs == ["effort_smoothness.png", "trajectories_short.png", "velocities_short_vm2.png"]
     for name in pngs:
@@ -92,7 +93,7 @@ def test_a_v_m_beyond_a_declared_range_is_a_config_error(
     route_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     argv = ["evaluate", "--route-file", str(route_file), "--v-m", "4", "--out", str(tmp_path)]
-    assert main(argv) == EXIT_CONFIG
+    assert main(argv) == ExitCode.CONFIG
     assert "limits.max_forward_mps" in capsys.readouterr().err
     assert not (tmp_path / "results.json").exists()
 
