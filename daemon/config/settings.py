@@ -175,10 +175,10 @@ def _cross_checks(cfg: Config) -> list[str]:
             f"monitor.tilt_stop_deg ({mon.tilt_stop_deg:g})"
         )
     veh, lim = cfg.vehicle, cfg.limits
-    # The tilt compensation may be wrong by at most its clamp
-    # (daemon.core.tick._own_specific_force):
-    # a tolerance below that could take real gravity, read through a wrong speed estimate, for
-    # a sensor fault (ACCEL_IMPLAUSIBLE) and leave a real slope unjudged.
+    # The tilt compensation may be wrong by at most its clamp (the tick clamps the chair's own
+    # specific force to the envelope's accelerations): a tolerance below that could take real
+    # gravity, read through a wrong speed estimate, for a sensor fault (ACCEL_IMPLAUSIBLE) and
+    # leave a real slope unjudged.
     clamp_mps2 = math.hypot(
         max(lim.max_linear_accel_mps2, lim.max_linear_decel_mps2), lim.max_lateral_accel_mps2
     )

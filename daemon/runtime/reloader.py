@@ -59,9 +59,6 @@ only ever runs on CPU time the control loop leaves (on a one-CPU computer, and i
 one-CPU test guest, a warm-up at nice 5 took whole ticks from the loop)."""
 MAX_OUTPUT_BYTES = 1 << 20
 MAX_REQUEST_BYTES = 1 << 16
-MAX_PROBLEMS = 50
-"""The child reports at most this many problems (a hostile file can have hundreds of
-thousands); the last one says how many more there were."""
 _NOTIFY_ENV = ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")
 
 
@@ -122,9 +119,11 @@ def _warm_up(memory_mb: int) -> str | None:
 
 
 def _load(path: str | None, overrides: Sequence[str], memory_mb: int) -> tuple[str, Any]:
-    from daemon.config.loader import ConfigError
+    from daemon.config.loader import MAX_PROBLEMS, ConfigError
     from daemon.config.settings import load_config
 
+    # At most MAX_PROBLEMS lines in the answer (a hostile file can have hundreds of thousands),
+    # the last one saying how many more there were.
     try:
         return "ok", load_config(path, overrides)
     except ConfigError as err:

@@ -1,35 +1,17 @@
 """``wheelassist run``: the asyncio service on the chair's CAN bus.
 
-One event loop, three jobs:
-- the ticker: at ``timing.tick_hz`` on the monotonic clock (``daemon.runtime.scheduler.Ticker``,
-  drift-free), each tick first takes every frame the reader thread of
-  ``drivers.can.bus.AsyncFrameSource`` has queued since the last one (``poll``: in arrival order,
-  each stamped with its arrival time, the bus timestamp where it is plausible) into
-  ``DaemonCore.on_frame`` (E2E check, decode), then reads the clock, so that every frame
-  received before the tick's time is decided on in that tick; ``DaemonCore.run_tick``
-  decides and the loop sends its ``WheelCommand`` (and the 10 Hz status frames) with
-  ``FrameSender``; nothing else ever sends wheel commands, and never through
-  ``send_periodic``, so a stalled loop falls silent and the chair brakes. Frames are taken
-  at the tick rather than handed to the loop one by one: a loop wake-up per frame cost more
-  CPU than the decisions on it, and the tick is the only consumer of the frames anyway;
-- bus supervision: bus errors come out of the same ``poll``; a closed bus or a stalled
-  reader is reopened with backoff by a task of its own (``_bus_supervisor``) while the
-  ticks go on commanding nothing;
-- supervision: systemd notify (``READY=1`` once the bus is open and the first valid frames are
-  in, ``WATCHDOG=1`` from the tick only while no tick has been later than
-  ``timing.watchdog_late_ms``, readable ``STATUS=`` lines), signals (SIGTERM/SIGINT: a
-  controlled stop, ``Enable = 0``, exit 0; SIGHUP: reload n and the profile), bus loss
-  (stop commanding, report, reopen with backoff, resume only through the neutral-stick rule).
+One event loop, three jobs: the ticker (at ``timing.tick_hz``, drift-free: each tick takes every
+frame queued since the last one into ``DaemonCore.on_frame``, then ``DaemonCore.run_tick``
+decides and the loop sends its ``WheelCommand`` and status frames with ``FrameSender``); bus
+supervision (errors come out of the same ``poll``, a lost bus is reopened with backoff while
+the ticks command nothing); and supervision (systemd notify, signals, reload at a tick
+boundary).
 
-Nothing on the loop may block, since a loop that stands still for 100 ms lets the chair brake
-and stops feeding the watchdog: log records only go into a bounded queue
-(``daemon.runtime.logsetup``); a reload reads and validates the config in a child process with its
-own
-memory and CPU limits and a deadline (``daemon.runtime.reloader``), one at a time, later requests
-coalesced into one more, and the result is applied at a tick boundary; the recorder is built
-off the loop (``daemon.runtime.deferred``) and given a bounded time to close. Signals are handled by
-``daemon.runtime.startup.SignalGate`` from the first line of ``wheelassist run`` to its last, so a
-second SIGTERM during the cleanup is logged, not fatal.
+Guarantees: nothing else ever sends wheel commands, and never periodically, so a stalled loop
+falls silent and the chair brakes; nothing on the loop blocks (logs go to a bounded queue, a
+reload is validated in a child with limits and a deadline, the recorder is built off the loop
+and given a bounded time to close); a stop is controlled (``Enable = 0``, exit 0). The full
+specification is docs/runtime.md.
 """
 
 from __future__ import annotations

@@ -1,33 +1,16 @@
 """Signals of ``wheelassist run`` from its first line to its last: :class:`SignalGate`.
 
 The gate is installed by ``daemon.cli.main`` before anything else of ``run`` is imported, and
-never removed: a process that can still be stopped half-way through its cleanup is one that
-leaves an unfinished black-box file. What a signal does depends on the phase:
-
-- STARTING (imports, config, recorder, service construction): SIGINT/SIGTERM raise
-  :class:`StopDuringStartup` in the main thread, which interrupts whatever start-up was doing
-  (a config read from a FIFO, a wait for the recorder); the caller finishes what was started
-  and exits 0 with a message. SIGHUP is queued: the config being loaded may predate it.
-- DEFERRED (``asyncio.run`` starting, the bus opening): every signal is only noted, so that
-  nothing is raised inside asyncio's own machinery.
-- RUNNING (the service's loop attached): SIGINT/SIGTERM call the service's stop, SIGHUP its
-  reload, each through ``loop.call_soon_threadsafe`` (the handler runs between two bytecodes
-  of whatever the loop thread was doing, so it touches nothing else). What was noted in the
-  earlier phases is handed over when the loop attaches.
-- STOPPING (after the loop, cleanup until exit): signals are counted and ignored; the service
-  logs them. Once ``wheelassist run`` is done they are ignored (``seal``): the interpreter's
-  own exit gives handled signals their default action back, and a SIGTERM then would still
-  kill it.
-
-Not covered: a signal before ``daemon.cli.main`` runs (the interpreter's own start-up, ``site``
-with the install's path hooks, the import of ``daemon.cli``: about 0.1 s on the development
-machine, twice that under load) still has Python's default disposition: SIGINT raises
-KeyboardInterrupt out of whatever is being imported, SIGTERM and SIGHUP end the process. No
-code of ours runs before that point, and nothing has been started.
+never removed, so that the process cannot be stopped half-way through its cleanup (which would
+leave an unfinished black-box file). A signal's effect depends on the phase: STARTING (a stop
+raises :class:`StopDuringStartup`, the caller exits 0 with a message), DEFERRED (noted only,
+while asyncio starts), RUNNING (the service's stop or reload, through
+``loop.call_soon_threadsafe``), STOPPING (counted and ignored). docs/runtime.md gives each phase
+in full and what a signal before ``daemon.cli.main`` still does.
 
 This module is imported on the path of every ``wheelassist run`` before anything heavy: it
-must import only the standard library's light modules. The gate is process-wide state by
-nature (signal dispositions are), hence the one module-level instance.
+imports only light modules of the standard library (and the exit codes). The gate is
+process-wide state by nature (signal dispositions are), hence the one module-level instance.
 """
 
 from __future__ import annotations

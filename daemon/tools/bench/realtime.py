@@ -1,34 +1,15 @@
 """One real-time run in a fresh process: one daemon, one tick rate, a list of traffic segments.
 
 ``python -m daemon.tools.bench.realtime --impl wheelassist|baseline --hz 100 --segments JSON``
-prints one
-JSON document on stdout. A fresh process per run, so that neither daemon inherits the other's
-heap, threads or imports, and resident memory can be attributed.
+prints one JSON document on stdout. A fresh process per run, so that neither daemon inherits the
+other's heap, threads or imports, and resident memory can be attributed.
 
-In the process: the daemon under test in the main thread (``wheelassist``: the real
-``daemon.runtime.service.Service`` in ``asyncio.run``; ``baseline``:
-``daemon.tools.bench.baseline.BaselineDaemon.run``),
-both on python-can's in-process ``virtual`` bus; the simulated chair and the flooding node in
-their own threads (``daemon.tools.bench.traffic``); and a control thread that steps through the
-segments
-and measures. Each segment sets the flood, waits ``settle_s`` (queues drain, faults settle),
-then measures for ``duration_s``:
-
-- per tick: scheduled deadline, actual start, WheelCommand ``send`` returned, and the bus
-  timestamp (the chair's send time) of the joystick sample the tick used;
-- CPU of the daemon's own threads only (``pthread_getcpuclockid``: the service's loop thread
-  and its reader thread; the baseline's main loop and Notifier thread), in % of one core;
-  the chair's and flooder's threads separately (``harness_cpu_percent``), and what the rest of
-  the machine used meanwhile (``other_cpu_percent``, from /proc/stat), so a disturbed window
-  can be recognised;
-- resident memory at the end of the first segment, with the resident memory of the same
-  process measured before the daemon was imported and started (chair already running).
-
-Instrumentation, identical in cost for both daemons (a few clock reads and array stores per
-tick, one dictionary store per joystick frame): wheelassist's ``Ticker`` is replaced, for the
-run, by a subclass that records each ``wait()``; ``TimedService`` wraps its source's ``poll``
-(what each tick takes in) and its sender's ``send`` (the daemon's code is not changed); the
-baseline's ``on_tick`` hook and ``on_message_received`` are overridden.
+The daemon under test runs in the main thread (the real ``daemon.runtime.service.Service``, or
+``daemon.tools.bench.baseline.BaselineDaemon``) on python-can's in-process ``virtual`` bus; the
+simulated chair and the flooding node run in their own threads (``daemon.tools.bench.traffic``),
+and a control thread steps through the segments (set the flood, settle, measure). What each
+figure means and how the instrumentation keeps the same cost for both daemons is in
+docs/bench.md ("Real-time runs", "Instrumentation").
 """
 
 from __future__ import annotations

@@ -13,21 +13,11 @@ user-only mapping). ``daemon.tools.evaluate.metrics`` scores each drive; the res
 - PNG plots (unless ``--no-plots``): trajectories over the route, velocities and stick
   inputs against time, and effort / smoothness / path error against v_m.
 
-A WHILL is limited to 6 km/h (1.67 m/s), and the daemon's shipped envelope with it: the
-limits' declared maxima are the chair's, and ``run`` never goes past them. The paper drove v_m
-up to 3.5 m/s, so for each v_m the evaluation lifts, *for the experiment only* and through
-config overrides validated against their declared ranges: ``simulation.lift_limits`` (the
-offline tools' setting, which lets the envelope's limits up to their simulation ceilings,
-``daemon.core.safety.Limits``; every config here is loaded with ``simulation=True``), the
-controller's ``v_m`` and its user-only ``v_max_mps`` (full stick = v_m, as the paper's
-"vehicle maximum velocity"), the envelope's ``limits.max_forward_mps`` (= v_m) and
-``limits.max_wheel_rim_mps`` (= max(v_m, shipped), within its ceiling), the estimator's
-encoder plausibility bound ``estimator.max_wheel_speed_radps`` (twice the top wheel speed, as
-shipped, or an honest 3.5 m/s would read as an encoder jump), and the simulated chair's own
-``WhillParams.max_wheel_speed_radps``. Everything else (accelerations, jerk, the 1 m/s^2
-lateral bound, the yaw-rate limit, the monitors) stays as configured. The user's ``--set``
-overrides are applied after these, so they win; ``controller.n = 1`` for the runs without
-assistance is applied last. The shipped defaults are not touched.
+The paper drove v_m up to 3.5 m/s, past a WHILL's 1.67 m/s: for the experiment only, each run
+lifts the limits that bound v_m through config overrides validated against their declared
+ranges (``simulation.lift_limits`` and the keys listed in docs/evaluation.md, "Speed limits
+lifted for the experiment only"); the user's ``--set`` overrides win, ``controller.n = 1`` for
+the runs without assistance is applied last, and the shipped defaults are not touched.
 """
 
 from __future__ import annotations

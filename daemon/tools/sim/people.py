@@ -1,40 +1,19 @@
 """A human-like joystick driver for the evaluation (``wheelassist evaluate``).
 
-``RouteFollower`` (joystick.py) is an ideal, instant, noiseless pure-pursuit user: good for
-testing the daemon, useless for judging an *assistive* controller, whose whole point is to
-help people with what people get wrong. ``HumanDriver`` adds the four things a person adds,
-each a documented parameter of :class:`HumanDriverParams`:
-
-1. **Reaction delay** (``reaction_delay_s``, 0.25 s): a delay line on what the driver
-   perceives. Every decision is taken on the chair's pose as it was that long ago; speed and
-   yaw rate are perceived from the delayed poses (optical flow, not a speedometer).
-2. **Neuromuscular lag** (``stick_lag_s``, 0.12 s): the hand moves the stick towards the
-   intended deflection through a first-order lag, per axis.
-3. **Noise** (``stick_noise_std``, ``stick_noise_tau_s``): a seeded Ornstein-Uhlenbeck
-   tremor on each axis of the intended deflection, its statistics independent of the sampling
-   period.
-4. **Over-correction at speed** (``overcorrection_per_mps``): the steering gain grows with the
-   perceived speed, K(v) = ``side_per_rad`` (1 + ``overcorrection_per_mps`` v). Fast driving
-   makes people steer harder for the same bearing error (the error grows faster, so it feels
-   bigger); with the delay and the lag that is what makes the user-only chair weave at high
-   v_m, as the paper's trajectories without the controller do.
-
-The driver aims the stick at a look-ahead point on the route (``lookahead_base_m`` plus
-``lookahead_time_s`` of travel at the perceived speed) and controls speed by what they see:
-they know that a full forward stick means the run's maximum velocity v_m (they were told),
-plan a comfortable speed for each point of the route (no faster than ``cruise_fraction``
-v_m, bends at the speed that keeps ``comfort_lateral_mps2`` of lateral acceleration,
-braking into them at ``comfort_decel_mps2``) and deflect forward by that plan plus a
-feedback on the perceived speed error (``speed_gain_per_mps``). Coming into a sharp corner
-too fast, the feedback pulls the stick right back: the paper's "user effort". Large bearing
-errors fade the forward deflection (turning nearly on the spot), and the stick is a real
-joystick: its deflection lies within the unit circle.
+``RouteFollower`` (``daemon.tools.sim.routes``) is an ideal, instant, noiseless pure-pursuit
+user: good for testing the daemon, useless for judging an *assistive* controller, whose whole
+point is to help people with what people get wrong. ``HumanDriver`` adds what a person adds,
+each a documented parameter of :class:`HumanDriverParams`: a reaction delay on what they
+perceive, a neuromuscular lag of the hand, a seeded tremor, and over-correction at speed; it
+aims at a look-ahead point and plans a comfortable speed along the route (docs/evaluation.md,
+"The simulated driver", gives each with its value and why).
 
 It knows nothing about the daemon or its controller: only the route, v_m and the pose it
 sees. When the chair stops answering (a fault stop: stick deflected, the chair not moving for
 ``release_after_s``) the driver lets go to neutral for ``release_s`` and tries again; at
 power-up the stick stays neutral for ``start_delay_s`` (the daemon's start-up rule). Seeded
-through the ``numpy.random.Generator`` it is given, so a run repeats exactly.
+through the ``numpy.random.Generator`` it is given, so a run repeats exactly; the stick's
+deflection always lies within the unit circle.
 """
 
 from __future__ import annotations
