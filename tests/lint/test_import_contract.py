@@ -165,6 +165,16 @@ def test_the_controller_shim_imports_the_core_controller_only() -> None:
     assert imported == {"daemon.core.controller"}
 
 
+def test_the_checker_contract_names_the_safety_split() -> None:
+    """The contract is written for ``daemon.core.*.checker`` and ``.gate``; once the envelope is
+    a package, both modules must be there for it to judge anything."""
+    safety = ROOT / "daemon" / "core" / "safety"
+    if not safety.is_dir():
+        assert (ROOT / "daemon" / "core" / "safety.py").is_file()
+        return
+    assert (safety / "checker.py").is_file() and (safety / "gate.py").is_file()
+
+
 # ------------------------------------------------------------------ deliberate violations fail
 
 
