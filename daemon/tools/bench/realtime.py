@@ -1,34 +1,15 @@
 """One real-time run in a fresh process: one daemon, one tick rate, a list of traffic segments.
 
 ``python -m daemon.tools.bench.realtime --impl wheelassist|baseline --hz 100 --segments JSON``
-prints one
-JSON document on stdout. A fresh process per run, so that neither daemon inherits the other's
-heap, threads or imports, and resident memory can be attributed.
+prints one JSON document on stdout. A fresh process per run, so that neither daemon inherits the
+other's heap, threads or imports, and resident memory can be attributed.
 
-In the process: the daemon under test in the main thread (``wheelassist``: the real
-``daemon.runtime.service.Service`` in ``asyncio.run``; ``baseline``:
-``daemon.tools.bench.baseline.BaselineDaemon.run``),
-both on python-can's in-process ``virtual`` bus; the simulated chair and the flooding node in
-their own threads (``daemon.tools.bench.traffic``); and a control thread that steps through the
-segments
-and measures. Each segment sets the flood, waits ``settle_s`` (queues drain, faults settle),
-then measures for ``duration_s``:
-
-- per tick: scheduled deadline, actual start, WheelCommand ``send`` returned, and the bus
-  timestamp (the chair's send time) of the joystick sample the tick used;
-- CPU of the daemon's own threads only (``pthread_getcpuclockid``: the service's loop thread
-  and its reader thread; the baseline's main loop and Notifier thread), in % of one core;
-  the chair's and flooder's threads separately (``harness_cpu_percent``), and what the rest of
-  the machine used meanwhile (``other_cpu_percent``, from /proc/stat), so a disturbed window
-  can be recognised;
-- resident memory at the end of the first segment, with the resident memory of the same
-  process measured before the daemon was imported and started (chair already running).
-
-Instrumentation, identical in cost for both daemons (a few clock reads and array stores per
-tick, one dictionary store per joystick frame): wheelassist's ``Ticker`` is replaced, for the
-run, by a subclass that records each ``wait()``; ``TimedService`` wraps its source's ``poll``
-(what each tick takes in) and its sender's ``send`` (the daemon's code is not changed); the
-baseline's ``on_tick`` hook and ``on_message_received`` are overridden.
+The daemon under test runs in the main thread (the real ``daemon.runtime.service.Service``, or
+``daemon.tools.bench.baseline.BaselineDaemon``) on python-can's in-process ``virtual`` bus; the
+simulated chair and the flooding node run in their own threads (``daemon.tools.bench.traffic``),
+and a control thread steps through the segments (set the flood, settle, measure). What each
+figure means and how the instrumentation keeps the same cost for both daemons is in
+docs/bench.md ("Real-time runs", "Instrumentation").
 """
 
 from __future__ import annotations
@@ -50,6 +31,7 @@ from typing import Any, NoReturn
 import can
 import numpy as np
 
+from daemon.exitcodes import ExitCode
 from daemon.tools.bench.replaybench import drive_script
 from daemon.tools.bench.stats import distribution
 from daemon.tools.bench.traffic import CHAIR_PERIOD_US, ChairThread, Flooder, monotonic_us
@@ -135,7 +117,7 @@ def _wheelassist(cfg: Any, log: TickLog, joystick_id: int, wheel_id: int) -> Har
     class TimedService(service_module.Service):
         def _open(self) -> None:
             super()._open()
-            source, sender = self._source, self._sender
+            source, sender = self.frame_source, self.frame_sender
             assert source is not None and sender is not None
             poll, send = source.poll, sender.send
             state_of = self.core
@@ -144,7 +126,7 @@ def _wheelassist(cfg: Any, log: TickLog, joystick_id: int, wheel_id: int) -> Har
 
             def timed_poll() -> Any:
                 items = poll()
-                floor_us = service._stamp_floor_us  # the stamp the core will see (_ingest)
+                floor_us = service.stamp_floor_us  # the least stamp the core will see
                 for item in items:
                     if type(item) is Frame and item.arbitration_id == joystick_id:
                         log.joystick_frame(max(item.t_us, floor_us), item.bus_timestamp_us)
@@ -301,6 +283,55 @@ def summarise(log: TickLog, lo: int, hi: int, period_us: int) -> dict[str, Any]:
     }
 
 
+def _measure(
+    harness: Harness,
+    log: TickLog,
+    chair_bus: can.BusABC,
+    node: WhillNode,
+    flooder: Flooder,
+    segments: list[dict[str, Any]],
+    period_us: int,
+    warmup_s: float,
+) -> dict[str, Any]:
+    """Start the chair and the flooder once the daemon ticks, then measure each segment."""
+    if not log.anchor.wait(10.0):
+        raise RuntimeError("the daemon did not tick within 10 s")
+    now = monotonic_us()
+    first = log.anchor_us + CHAIR_PHASE_US
+    steps = max(0, -(-(now + 20_000 - first) // CHAIR_PERIOD_US))
+    chair = ChairThread(chair_bus, node, first + steps * CHAIR_PERIOD_US)
+    chair.start()
+    flooder.start()
+    harness_idents = {
+        t.ident for t in (chair, flooder, threading.current_thread()) if t.ident is not None
+    }
+    time.sleep(warmup_s)
+    out: dict[str, Any] = {"segments": {}}
+    for i, seg in enumerate(segments):
+        flooder.set(seg["flood_fps"], seg["mode"])
+        time.sleep(seg["settle_s"])
+        a = Snapshot(harness_idents)
+        lo = len(log.index)
+        sent_a = flooder.sent
+        time.sleep(seg["duration_s"])
+        hi = len(log.index)
+        b = Snapshot(harness_idents)
+        figures = summarise(log, lo, hi, period_us)
+        figures.update(_cpu_between(a, b))
+        window_s = (b.wall_ns - a.wall_ns) / 1e9
+        figures["window_s"] = window_s
+        figures["flood_fps_achieved"] = (flooder.sent - sent_a) / window_s
+        if i == 0:
+            out["process_rss_mb"] = rss_mb()
+        out["segments"][seg["name"]] = figures
+    flooder.set(0.0)
+    out["chair_late_bursts"] = chair.late_bursts
+    out["chair_frames_sent"] = chair.frames_sent
+    chair.stop.set()
+    flooder.stop.set()
+    return out
+
+
 def run(
     impl: str,
     hz: float,
@@ -359,7 +390,9 @@ def run(
 
     def control() -> None:
         try:
-            result.update(_control(harness, log, chair_bus, node, flooder, segments, period_us))
+            result.update(
+                _measure(harness, log, chair_bus, node, flooder, segments, period_us, warmup_s)
+            )
             result["warmup_s"] = warmup_s
             result["rss_mb"] = result["process_rss_mb"] - harness_rss
         except BaseException as exc:  # reported in the JSON; the run still ends
@@ -368,53 +401,7 @@ def run(
         # controlled stop (nothing after this point is measured).
         emit(json.dumps(result))
         sys.stdout.flush()
-        os._exit(0 if "error" not in result else 1)
-
-    def _control(
-        harness: Harness,
-        log: TickLog,
-        chair_bus: can.BusABC,
-        node: WhillNode,
-        flooder: Flooder,
-        segments: list[dict[str, Any]],
-        period_us: int,
-    ) -> dict[str, Any]:
-        if not log.anchor.wait(10.0):
-            raise RuntimeError("the daemon did not tick within 10 s")
-        now = monotonic_us()
-        first = log.anchor_us + CHAIR_PHASE_US
-        steps = max(0, -(-(now + 20_000 - first) // CHAIR_PERIOD_US))
-        chair = ChairThread(chair_bus, node, first + steps * CHAIR_PERIOD_US)
-        chair.start()
-        flooder.start()
-        harness_idents = {
-            t.ident for t in (chair, flooder, threading.current_thread()) if t.ident is not None
-        }
-        time.sleep(warmup_s)
-        out: dict[str, Any] = {"segments": {}}
-        for i, seg in enumerate(segments):
-            flooder.set(seg["flood_fps"], seg["mode"])
-            time.sleep(seg["settle_s"])
-            a = Snapshot(harness_idents)
-            lo = len(log.index)
-            sent_a = flooder.sent
-            time.sleep(seg["duration_s"])
-            hi = len(log.index)
-            b = Snapshot(harness_idents)
-            figures = summarise(log, lo, hi, period_us)
-            figures.update(_cpu_between(a, b))
-            window_s = (b.wall_ns - a.wall_ns) / 1e9
-            figures["window_s"] = window_s
-            figures["flood_fps_achieved"] = (flooder.sent - sent_a) / window_s
-            if i == 0:
-                out["process_rss_mb"] = rss_mb()
-            out["segments"][seg["name"]] = figures
-        flooder.set(0.0)
-        out["chair_late_bursts"] = chair.late_bursts
-        out["chair_frames_sent"] = chair.frames_sent
-        chair.stop.set()
-        flooder.stop.set()
-        return out
+        os._exit(ExitCode.OK if "error" not in result else ExitCode.FAILURE)
 
     threading.Thread(target=control, name="bench-control", daemon=True).start()
     try:
@@ -424,7 +411,7 @@ def run(
         result.setdefault("error", f"daemon: {type(exc).__name__}: {exc}")
     emit(json.dumps(result))
     sys.stdout.flush()
-    os._exit(1)
+    os._exit(ExitCode.FAILURE)
 
 
 FIFO_PRIORITY = 20
