@@ -1,101 +1,25 @@
 """The service's black-box recorder: every frame, off the control loop, rotated and bounded.
 
-``record()`` is called from the asyncio control loop and only appends to a bounded deque (no
-lock, no I/O, no clock): a full queue drops the frame and counts it. One writer thread does all
-the file-system work (creating the directory, reading what earlier sessions left, opening,
-syncing, renaming and deleting files): the constructor only validates the configuration and
-starts that thread, so a hung disk (a frozen file system, a dead card) can stall the recording
-but never the caller. The writer drains the queue in ``record()`` order into python-can's
-writers (BLF, ASC, candump .log, CSV) and
+``record()`` is called from the control loop and only appends to a bounded deque (no lock, no
+I/O, no clock); one writer thread does all the file-system work, so a hung disk can stall the
+recording but never the caller. Guarantees (specified in full in docs/blackbox.md):
 
-- makes the data durable at least every ``flush_interval_s`` while frames arrive (BLF's
-  pending log container is forced out, then ``flush`` + ``os.fsync``), so a power cut loses
-  at most that much;
-- rotates at ``max_file_mb``, or earlier at an eighth of ``max_total_mb`` or of the file
-  system's size if that is smaller (so that the oldest data can go in small steps);
-- keeps the newest: whenever the total of its own files would exceed ``max_total_mb``, or the
-  file system has less than one rotation's worth free, or a write, open or sync fails with
-  ENOSPC/EDQUOT, it deletes its own oldest file and, for a failed write, writes again (see
-  "Space" below). Only when nothing of its own is left to delete are frames lost;
-- survives a failing disk (ENOSPC, EIO, EACCES ...): the file is abandoned (its durable prefix
-  stays readable), frames are dropped and counted by cause and errno, the error is logged at
-  most once per interval, and a fresh file is tried after a backoff of at most 1 s
-  (``MAX_RETRY_S``), so recording resumes within a second of the cause going away. Control
-  never waits.
-
-File names are ``wheelassist-YYYYmmdd-HHMMSS-NNNNNN[-stop].<fmt>``: the session's start time
-in UTC and a sequence number, so a sort by name is the order of recording (the optional tag
-comes after the fixed-width number and cannot change that order). The file being written
-already has its final name (python-can's ``SizedRotatingLogger`` writes to a fixed base name
-and renames at rollover, and at start-up truncates that base name: the file that was open at a
-power cut, the one a black box exists for, would be overwritten). Files are created with
-``O_EXCL``: a recording is never overwritten. If the newest file on disk sorts after "now" (a
-clock without RTC, or a restart within the same second) the session continues that newest
-name's time and sequence, so the name order stays the recording order.
-
-Space. The recorder deletes only its own files: regular files (``lstat``, never following a
-symlink; looked up and unlinked relative to the directory's descriptor, and only if still the
-inode it recorded) whose name matches ``NAME_RE``, never the file being written. Oldest first,
-with one exception: a file that holds a stop or a latching fault is renamed at once with the
-``-stop`` tag, and such files are deleted only while together (the open file included) they
-take more than ``RESERVED_SHARE`` of the budget (``max_total_mb``, or the file system's size
-if smaller), then oldest first among them. The recorder knows them from the daemon's own
-frames as it writes them: an ``AssistStatus`` with Mode Fault, or Stopping (but for the stop
-of a switch-off at rest), a ``LogEvent`` FaultRaised of a latching fault, or a
-ShutdownRequested while the last ``AssistState`` had the chair moving at 0.05 m/s or more (a
-routine switch-off at rest ends every session and would fill the share). The tag is in the
-name, so a restart knows them without reading a file, and ``daemon.tools.replay.run`` still takes a
-directory in name order. An ENOSPC while the file system still reports a rotation's worth
-free (an error deleting cannot cure) and an EDQUOT or ENOSPC with nothing deletable left are
-handled as any failing disk: the frames are lost and marked.
-
-Timestamps are the daemon's monotonic seconds and are kept absolute in every format: BLF and
-ASC normally store times relative to the first frame (with the absolute start only at 1 ms
-resolution, and not at all for non-Unix times), so each file is started at time 0. Every file
-open logs the wall-clock/monotonic anchor to the journal; BLF (as a global marker) and ASC (as
-an event line) also carry it in the file. CSV does not keep the rx/tx direction.
-
-Gaps. Every frame that was offered to ``record()`` but is not in the recording leaves a
-``LogEvent`` of kind ``RECORDING_GAP`` (config/whill.dbc) in its place, written as soon as the
-writer can write again: Code = frames lost (saturating at 65535), Value = seconds from the first
-to the last of them rounded up to 0.1 (saturating at 3276.7), timestamp = the first lost
-frame's, clamped between the frames written before and after it, so the file stays in time
-order (the service stamps what it records in non-decreasing time, see
-``daemon.runtime.service.Service._ingest``; BLF stores object times as offsets and readers assume
-they
-do not go back). One marker per contiguous run of losses, whatever their causes:
-
-- queue full: ``record()`` counts the run and, with the next frame it accepts, queues a gap
-  token just before it. After a drop it accepts again only once the writer has drained the
-  queue to half its capacity: a writer that keeps falling behind then leaves a few long gaps,
-  one marker each, instead of a marker for nearly every frame (which would only add load);
-- write error: the frames not yet durable in the abandoned file, and those dropped while no
-  file could be opened, are marked at the start of the next file that opens (Code counts what
-  was not known durable: a few of them may still be readable in the abandoned file's tail);
-- invalid: a frame the writer cannot encode is marked before the next frame;
-- at close: frames still queued when ``close()`` runs out of time are marked as the last record
-  of the open file before it is finished. If no file is open then, one last file is tried for
-  the marker; if that fails too (the disk failed), or the file fails as it is finished, nothing
-  more can be written: the loss is only counted (``gap_frames_unmarked``) and logged.
-
-A marker that is itself lost (its file abandoned before it was durable) is folded into the
-next one. Markers are the recorder's own records: their Counter is a sequence of their own
-(+1 modulo 16 per marker written in the session, from 0: a value skipped is a marker lost with
-its file, its losses in the next one), outside the daemon's LogEvent sequence, which
-``DaemonCore`` alone advances and which replay checks; replay takes a marker as the point where
-the daemon's state becomes unknown (``daemon.tools.replay.run``). ``dropped_closed`` (frames offered
-after ``close()``) leaves no marker: nothing is recorded after it.
-
-Closing. ``close(timeout_s)`` gives the writer that long to write what is queued (less a
-quarter, at most ``_FINISH_RESERVE_S``, kept for finishing the file) and returns after at most
-``timeout_s`` even if the writer sleeps in a kernel call (it is a daemon thread);
-``finished`` then says whether it ended. A recorder is never left with a half-written file by
-an orderly exit: closed right after construction it leaves a finished file or none (no file
-is started once close was asked for before anything was recorded), and one that the program
-forgot to close is closed at interpreter exit (``atexit``, with the same bound).
+- durable at least every ``flush_interval_s`` while frames arrive (a power cut loses at most
+  that much); a recording is never overwritten (``O_EXCL``), and names sort in recording order
+  (``daemon.runtime.blackbox_names``);
+- bounded: rotation at ``max_file_mb`` or earlier, the oldest own files deleted to keep the
+  newest within ``max_total_mb`` and the file system's free space; files holding a stop or a
+  latching fault (tagged ``-stop``) kept within ``RESERVED_SHARE`` of the budget;
+- a failing disk loses frames, never the control loop: the file is abandoned, a fresh one tried
+  within ``MAX_RETRY_S``;
+- every frame offered but not recorded is marked by a ``RECORDING_GAP`` LogEvent in its place
+  (or counted as unmarked when nothing more can be written), so replay knows where the state
+  becomes unknown;
+- ``close(timeout_s)`` returns within its bound; a recorder never closed is closed at exit.
 
 Threading: ``record()`` and ``close()`` are meant to be called from one thread (the control
-loop); each counter in :class:`BlackBoxStats` has a single writing thread.
+loop); each counter in :class:`BlackBoxStats` has a single writing thread. Reading files back
+is ``daemon.runtime.blackbox_read``'s, which does not import this module.
 """
 
 from __future__ import annotations
@@ -109,12 +33,9 @@ import io
 import logging
 import math
 import os
-import re
 import stat
-import struct
 import threading
 import time
-import zlib
 from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -124,7 +45,7 @@ from typing import TYPE_CHECKING
 
 import can
 from can.io.asc import ASCWriter
-from can.io.blf import BLFParseError, BLFWriter
+from can.io.blf import BLFWriter
 from can.io.canutils import CanutilsLogWriter
 from can.io.csv import CSVWriter
 from can.io.generic import MessageWriter
@@ -133,8 +54,17 @@ from daemon.config.sections import Recording
 from daemon.core.faults import Fault
 from daemon.core.tick import Mode
 from daemon.protocol.framed import GAP_FRAMES_MAX, GAP_SPAN_MAX_S, START_FRESH, LogKind
+from daemon.runtime.blackbox_names import (
+    FILE_PREFIX,
+    FORMATS,
+    NAME_RE,
+    SEQ_DIGITS,
+    OwnFile,
+    scan_own_files,
+    stop_name,
+)
 from daemon.runtime.logsetup import RateLimitedLog
-from daemon.runtime.service import Recorder
+from daemon.runtime.recorder import Recorder
 from drivers.can.codec import Codec
 from drivers.can.e2e import COUNTER_MODULO
 
@@ -143,14 +73,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("wheelassist.blackbox")
 
-FORMATS = ("blf", "asc", "log", "csv")
-FILE_PREFIX = "wheelassist"
-SEQ_DIGITS = 6
-STOP_TAG = "-stop"
-# Groups: 1 the session's stamp, 2 the sequence number, 3 the stop tag (or None), 4 the format.
-NAME_RE = re.compile(
-    rf"^{FILE_PREFIX}-(\d{{8}}-\d{{6}})-(\d{{{SEQ_DIGITS}}})({STOP_TAG})?\.({'|'.join(FORMATS)})$"
-)
 # Files that hold a stop or a latching fault keep up to this share of the budget.
 RESERVED_SHARE = 0.5
 # Rotation at most at this fraction of the budget (or of the file system): the step in which
@@ -283,50 +205,6 @@ class BlackBoxStats:
     writer_failed: bool = False  # the writer thread died (a bug): nothing is recorded
 
 
-@dataclass(frozen=True, slots=True)
-class RecordingContents:
-    """One file read back: the frames, and whether it ended cleanly (False: a torn tail)."""
-
-    frames: list[can.Message]
-    complete: bool
-
-
-def recording_files(directory: str | os.PathLike[str]) -> list[Path]:
-    """The recorder's own files in ``directory``, oldest first (name order is recording order):
-    regular files named by ``NAME_RE`` (a symlink or a directory so named is not one)."""
-    d = Path(directory)
-    return [d / f.name for f in _scan_own_files(d)]
-
-
-@dataclass(slots=True)
-class _OwnFile:
-    """One of the recorder's finished files, a candidate for deletion."""
-
-    name: str
-    size: int
-    ino: int | None  # deleted only while the name is still this inode (None: any regular file)
-    stop: bool  # holds a stop or a latching fault: kept within the reserved share
-
-
-def _scan_own_files(directory: Path) -> list[_OwnFile]:
-    """The regular files named by ``NAME_RE`` in ``directory``, by name. Raises ``OSError`` if
-    the directory cannot be read; an entry that vanishes while it is looked at is skipped."""
-    found: list[_OwnFile] = []
-    with os.scandir(directory) as entries:
-        for entry in entries:
-            m = NAME_RE.match(entry.name)
-            if m is None:
-                continue
-            try:
-                st = entry.stat(follow_symlinks=False)
-            except OSError:
-                continue
-            if stat.S_ISREG(st.st_mode):
-                found.append(_OwnFile(entry.name, st.st_size, st.st_ino, m.group(3) is not None))
-    found.sort(key=lambda f: f.name)
-    return found
-
-
 @contextlib.contextmanager
 def _directory_fd(directory: Path) -> Iterator[int]:
     fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
@@ -336,7 +214,7 @@ def _directory_fd(directory: Path) -> Iterator[int]:
         os.close(fd)
 
 
-def _unlink_own(directory: Path, own: _OwnFile) -> bool:
+def _unlink_own(directory: Path, own: OwnFile) -> bool:
     """Delete ``own`` if its name is still a regular file (the same inode, if known): False if
     it is not (someone put a symlink or another file there: it is not ours to delete). Raises
     ``FileNotFoundError`` if it is gone, another ``OSError`` if it cannot be deleted."""
@@ -348,43 +226,12 @@ def _unlink_own(directory: Path, own: _OwnFile) -> bool:
     return True
 
 
-def _stop_name(name: str) -> str | None:
-    """``name`` with the stop tag (None if it has it already or is not one of ours)."""
-    m = NAME_RE.match(name)
-    if m is None or m.group(3) is not None:
-        return None
-    return f"{name[: m.end(2)]}{STOP_TAG}.{m.group(4)}"
-
-
 def _rotation_bytes(max_file_bytes: int, max_total_bytes: int, fs_total_bytes: int | None) -> int:
     """Where a file is rotated: ``max_file_mb``, or a ``FILES_PER_BUDGET``-th of the budget or of
     the file system if that is smaller (but not below ``_MIN_FILE_BYTES``): a file that alone
     filled the disk could only be kept by losing the newest frames."""
     share = max_total_bytes if fs_total_bytes is None else min(max_total_bytes, fs_total_bytes)
     return min(max_file_bytes, max(_MIN_FILE_BYTES, share // FILES_PER_BUDGET))
-
-
-def read_recording(path: str | os.PathLike[str]) -> RecordingContents:
-    """Read one file, also one still being written or cut short by a power loss.
-
-    python-can's readers take an unfinished file (BLF's header is only updated at the end and
-    ``BLFReader`` reads containers to EOF regardless) but raise at a torn last object or line;
-    here the frames before it are returned and ``complete`` is False.
-    """
-    frames: list[can.Message] = []
-    torn = (BLFParseError, struct.error, zlib.error, ValueError, IndexError, UnicodeDecodeError)
-    try:
-        reader = can.LogReader(str(path))  # BLF reads its header here: a cut there raises
-    except torn:
-        return RecordingContents(frames, complete=False)
-    try:
-        for msg in reader:
-            frames.append(msg)
-    except torn:
-        return RecordingContents(frames, complete=False)
-    finally:
-        reader.stop()
-    return RecordingContents(frames, complete=True)
 
 
 class _DurableFile(io.BufferedWriter):
@@ -456,7 +303,7 @@ class _LogFile:
 
     def __init__(self, path: Path, fmt: str, raw: io.RawIOBase, anchor: tuple[str, float]):
         self.path = path
-        self.stop = False  # holds a stop or a latching fault (see the module docstring)
+        self.stop = False  # holds a stop or a latching fault (docs/blackbox.md: Space)
         self.unsynced = 0  # frames handed to the writer since the last durable sync
         self.synced = 0  # records (frames and gap markers) known durable in this file
         self.unsynced_first_s: float | None = None  # timestamp of the first of ``unsynced``
@@ -633,7 +480,7 @@ class BlackBoxRecorder(Recorder):
         self._sync_after_s = config.flush_interval_s - 2 * self._poll_s
         self._queue: deque[can.Message | _Gap] = deque()
         # record() drops at this queue length: the capacity, and half of it after a drop until
-        # a frame is accepted again (the hysteresis of the module docstring).
+        # a frame is accepted again (the hysteresis of docs/blackbox.md: Gaps).
         self._limit = self._capacity
         self._resume_below = max(1, self._capacity // 2)
         # The control loop's run of queue-full drops not yet queued as a gap token.
@@ -663,7 +510,7 @@ class BlackBoxRecorder(Recorder):
         self._queue_drops_seen = 0
         # The writer's stock of own finished files, oldest first (set up by _prepare).
         self._prepared = False
-        self._files: list[_OwnFile] = []
+        self._files: list[OwnFile] = []
         self._files_bytes = 0
         self._stop_bytes = 0
         self._stamp = ""
@@ -800,7 +647,7 @@ class BlackBoxRecorder(Recorder):
             return True
         try:
             os.makedirs(self.directory, exist_ok=True)
-            found = _scan_own_files(self.directory)
+            found = scan_own_files(self.directory)
         except OSError as exc:
             self._note_error(exc, f"preparing {self.directory}")
             self._schedule_retry()
@@ -1034,7 +881,7 @@ class BlackBoxRecorder(Recorder):
             size, ino = st.st_size, st.st_ino
         except OSError:
             size, ino = 0, None
-        self._add_finished(_OwnFile(f.path.name, size, ino, f.stop))
+        self._add_finished(OwnFile(name=f.path.name, size=size, ino=ino, stop=f.stop))
         self._closed_bytes += size
         self.stats.bytes_written = self._closed_bytes
         return exc is None
@@ -1042,8 +889,8 @@ class BlackBoxRecorder(Recorder):
     # ------------------------------------------------------ stops, space and deletion
 
     def _holds_stop(self, msg: can.Message) -> bool:
-        """Whether ``msg`` is the daemon's own record of a stop or a latching fault (see the
-        module docstring). Never raises: a frame it cannot judge is not one."""
+        """Whether ``msg`` is the daemon's own record of a stop or a latching fault
+        (docs/blackbox.md: Space). Never raises: a frame it cannot judge is not one."""
         arb = msg.arbitration_id
         if arb != self._status_id and arb != self._log_id and arb != self._state_id:
             return False
@@ -1086,7 +933,7 @@ class BlackBoxRecorder(Recorder):
         it the stop tag at once, which is all a restart (or a power cut) needs to know it."""
         f.stop = True
         self.stats.stop_files += 1
-        name = _stop_name(f.path.name)
+        name = stop_name(f.path.name)
         if name is None:
             return
         new = f.path.with_name(name)
@@ -1103,14 +950,14 @@ class BlackBoxRecorder(Recorder):
         self.stats.current_file = str(new)
         self._sync_directory()
 
-    def _add_finished(self, own: _OwnFile) -> None:
+    def _add_finished(self, own: OwnFile) -> None:
         self._files.append(own)
         self._files_bytes += own.size
         if own.stop:
             self._stop_bytes += own.size
         self.stats.bytes_on_disk = self._files_bytes
 
-    def _forget(self, i: int) -> _OwnFile:
+    def _forget(self, i: int) -> OwnFile:
         own = self._files.pop(i)
         self._files_bytes -= own.size
         if own.stop:

@@ -19,7 +19,7 @@ from collections.abc import Callable
 
 import can
 
-from daemon.runtime.service import Recorder, close_recorder, close_recorder_within
+from daemon.runtime.recorder import Recorder, close_recorder, close_recorder_within
 
 log = logging.getLogger("wheelassist.recording")
 

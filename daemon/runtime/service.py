@@ -37,11 +37,9 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import inspect
 import logging
 import os
-import threading
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import Awaitable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -59,6 +57,7 @@ from daemon.protocol.framed import (
 from daemon.runtime import startup
 from daemon.runtime.logsetup import RateLimitedLog, configure, flush_logs
 from daemon.runtime.notify import Notifier, watchdog_interval_us
+from daemon.runtime.recorder import CLOSE_GRACE_S, Recorder, close_recorder_within
 from daemon.runtime.reloader import Reloader, ReloadResult
 from daemon.runtime.scheduler import Ticker, monotonic_us
 from drivers.can.bus import (
@@ -85,52 +84,6 @@ RECORDER_START_WAIT_S = 1.0
 """How long start-up waits for the recorder (so that the recording has the start); past it
 the service drives without recording until the recorder is up."""
 LOG_FLUSH_TIMEOUT_S = 1.0
-_CLOSE_GRACE_S = 1.0
-
-
-class Recorder:
-    """What the service needs of a recorder: ``record`` must never block."""
-
-    def record(self, msg: can.Message) -> None:  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def close(self, timeout_s: float | None = None) -> None:  # pragma: no cover - interface
-        """Finish the recording within about ``timeout_s``."""
-        raise NotImplementedError
-
-
-def close_recorder_within(recorder: Recorder, timeout_s: float) -> bool:
-    """``recorder.close(timeout_s)`` (``close()`` for a recorder that takes no timeout) in a
-    daemon thread, waited for ``timeout_s`` and a grace: a writer asleep in the kernel cannot
-    hold the caller. True if it returned in that time."""
-
-    thread = threading.Thread(
-        target=close_recorder,
-        args=(recorder, timeout_s),
-        name="wheelassist-recorder-close",
-        daemon=True,
-    )
-    thread.start()
-    thread.join(timeout_s + _CLOSE_GRACE_S)
-    return not thread.is_alive()
-
-
-def close_recorder(recorder: Recorder, timeout_s: float) -> None:
-    """``recorder.close(timeout_s=...)``, or ``close()`` if it takes no timeout; never raises."""
-    try:
-        if "timeout_s" in _parameters(recorder.close):
-            recorder.close(timeout_s=timeout_s)
-        else:
-            recorder.close()
-    except Exception:
-        log.exception("the recorder failed while closing")
-
-
-def _parameters(fn: Callable[..., object]) -> set[str]:
-    try:
-        return set(inspect.signature(fn).parameters)
-    except (TypeError, ValueError):
-        return set()
 
 
 @dataclass(slots=True)
@@ -565,7 +518,7 @@ class Service:
             if not self.recorder_closed_in_time:
                 log.error(
                     "the recorder did not close within %.1f s: its last file may be unfinished",
-                    RECORDER_CLOSE_TIMEOUT_S + _CLOSE_GRACE_S,
+                    RECORDER_CLOSE_TIMEOUT_S + CLOSE_GRACE_S,
                 )
         self.notifier.close()
 

@@ -25,12 +25,9 @@ from daemon.config.sections import Recording
 from daemon.core.frames import Decoded
 from daemon.protocol.framed import LogKind
 from daemon.runtime import blackbox
-from daemon.runtime.blackbox import (
-    NAME_RE,
-    BlackBoxRecorder,
-    read_recording,
-    recording_files,
-)
+from daemon.runtime.blackbox import BlackBoxRecorder
+from daemon.runtime.blackbox_names import NAME_RE
+from daemon.runtime.blackbox_read import read_recording, recording_files
 from drivers.can.codec import Codec
 
 CODEC = Codec.from_dbc()

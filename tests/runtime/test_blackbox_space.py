@@ -30,14 +30,9 @@ from daemon.config.sections import Recording
 from daemon.core.frames import Decoded
 from daemon.core.tick import Mode
 from daemon.protocol.framed import LogKind
-from daemon.runtime.blackbox import (
-    MAX_RETRY_S,
-    NAME_RE,
-    STOP_TAG,
-    BlackBoxRecorder,
-    read_recording,
-    recording_files,
-)
+from daemon.runtime.blackbox import MAX_RETRY_S, BlackBoxRecorder
+from daemon.runtime.blackbox_names import NAME_RE, STOP_TAG
+from daemon.runtime.blackbox_read import read_recording, recording_files
 from daemon.tools.replay.run import log_files
 from drivers.can.codec import Codec
 

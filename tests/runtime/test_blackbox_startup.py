@@ -19,7 +19,8 @@ import pytest
 from daemon.config.sections import Recording
 from daemon.core.frames import Decoded
 from daemon.protocol.framed import LogKind
-from daemon.runtime.blackbox import BlackBoxRecorder, read_recording, recording_files
+from daemon.runtime.blackbox import BlackBoxRecorder
+from daemon.runtime.blackbox_read import read_recording, recording_files
 from drivers.can.codec import Codec
 
 CODEC = Codec.from_dbc()

@@ -26,8 +26,9 @@ from daemon.config.sections import Recording
 from daemon.config.settings import Config, load_config
 from daemon.core.frames import Decoded
 from daemon.protocol.framed import GAP_FRAMES_MAX, GAP_SPAN_MAX_S, LogKind
-from daemon.runtime.blackbox import BlackBoxRecorder, gap_record, gap_value_s, read_recording
-from daemon.runtime.blackbox import recording_files as files_of
+from daemon.runtime.blackbox import BlackBoxRecorder, gap_record, gap_value_s
+from daemon.runtime.blackbox_read import read_recording
+from daemon.runtime.blackbox_read import recording_files as files_of
 from daemon.tools.replay.run import replay
 from drivers.can.codec import Codec
 

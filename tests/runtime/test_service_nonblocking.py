@@ -252,7 +252,8 @@ def test_the_loop_keeps_its_ticks_while_the_recorder_cannot_start(tmp_path: Path
     did; in the recorder's constructor or in its writer thread, wherever the recorder calls
     it): the service starts and drives all the same; once the disk answers, recording
     starts, and at the stop the file is finished."""
-    from daemon.runtime.blackbox import BlackBoxRecorder, open_exclusive, read_recording
+    from daemon.runtime.blackbox import BlackBoxRecorder, open_exclusive
+    from daemon.runtime.blackbox_read import read_recording
     from daemon.runtime.deferred import DeferredRecorder
 
     disk = threading.Event()
@@ -485,7 +486,7 @@ def test_sigint_after_the_recorder_started_finishes_its_file(
     the service is being built): status 0, a message, and a finished, readable file."""
     import daemon.runtime.service
     from daemon import cli
-    from daemon.runtime.blackbox import read_recording, recording_files
+    from daemon.runtime.blackbox_read import read_recording, recording_files
 
     building = threading.Event()
     real_service = daemon.runtime.service.Service
@@ -692,7 +693,7 @@ def test_early_sighup_and_a_second_sigterm_in_the_cleanup_are_not_fatal(tmp_path
     then, once running, SIGTERM and more SIGTERMs every 10 ms until the process is gone (the
     old daemon removed its handlers before closing the bus and the recorder: rc -15). Exit 0,
     the final line printed, every black-box file finished."""
-    from daemon.runtime.blackbox import read_recording, recording_files
+    from daemon.runtime.blackbox_read import read_recording, recording_files
 
     notify = NotifyListener(tmp_path / "notify")
     proc = subprocess.Popen(
@@ -739,7 +740,7 @@ def test_sigint_while_a_slow_recorder_starts_still_finishes_its_file(
     stop waits for it a bounded time, then finishes its file: status 0, a readable file."""
     import daemon.runtime.blackbox
     from daemon import cli
-    from daemon.runtime.blackbox import read_recording, recording_files
+    from daemon.runtime.blackbox_read import read_recording, recording_files
 
     entered = threading.Event()
     real_recorder = daemon.runtime.blackbox.BlackBoxRecorder

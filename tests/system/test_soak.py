@@ -45,7 +45,8 @@ import pytest
 from daemon.config.sections import Recording
 from daemon.config.settings import load_config
 from daemon.core.faults import Fault
-from daemon.runtime.blackbox import BlackBoxRecorder, recording_files
+from daemon.runtime.blackbox import BlackBoxRecorder
+from daemon.runtime.blackbox_read import recording_files
 from daemon.tools.sim.faultinject import CATALOGUE, INPUT_MESSAGES, FaultSpec, hooks_for
 from daemon.tools.sim.routes import RouteFollower, spiral_route, viviani_route
 from daemon.tools.sim.simulation import Simulation

@@ -515,7 +515,8 @@ def test_play_sends_only_the_chair_side_in_real_time(tmp_path: Path, cfg: Config
 def black_box(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     """The default-route reference drive through the service's recorder, rotated into files."""
     from daemon.config.sections import Recording
-    from daemon.runtime.blackbox import BlackBoxRecorder, recording_files
+    from daemon.runtime.blackbox import BlackBoxRecorder
+    from daemon.runtime.blackbox_read import recording_files
 
     d = tmp_path_factory.mktemp("blackbox")
     rec = BlackBoxRecorder(

@@ -31,7 +31,7 @@ found, when a BLF damage has no ``LOBJ`` after it, or in a format without resync
 (.trc, .mf4) at a damaged record that is not its last.
 
 Directories. A directory is one recording. If it holds black-box files
-(``daemon.runtime.blackbox.NAME_RE``), they are its recording in name order (sessions by their
+(``daemon.runtime.blackbox_names.NAME_RE``), they are its recording in name order (sessions by their
 start time,
 files of a session by sequence); where a file does not continue the one before it (a new session, or
 files the recorder deleted to make room: it keeps the newest, and files holding a stop longer), the
@@ -39,7 +39,7 @@ state is unknown there, as at a gap, and the clock may start again lower (``File
 ``FilePlan.missing``); any other log file there is *foreign*. Otherwise its log files are ordered by
 the time of their first frame. A file that holds none of the daemon's own frames within its first
 ``PEEK_FRAMES`` is not a wheelassist recording and is foreign too. Foreign files are reported and
-not replayed; ``--compare`` fails on them (``daemon.tools.replay.run``).
+not replayed; ``--compare`` fails on them (``daemon.tools.replay.result``).
 """
 
 from __future__ import annotations
@@ -69,6 +69,8 @@ from can.io.blf import (
 from can.io.canutils import CanutilsLogReader
 from can.io.csv import CSVReader
 from can.io.trc import TRCReader
+
+from daemon.runtime.blackbox_names import NAME_RE, continues, session_stamp
 
 READABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4")
 LINE_FORMATS = (".csv", ".asc", ".log")
@@ -193,8 +195,6 @@ def plan_files(
     if not is_dir:
         check_log_file(path)
         return FilePlan([path])
-    from daemon.runtime.blackbox import NAME_RE
-
     candidates = _candidates(path)
     plan = FilePlan([])
     black_box = [p for p in candidates if NAME_RE.match(p.name)]
@@ -241,30 +241,14 @@ def _check_sessions(plan: FilePlan, is_start: Callable[[Any], bool] | None) -> N
     there (replay re-establishes it, a gap) and the clock may start again lower."""
     for i in range(1, len(plan.files)):
         prev, p = plan.files[i - 1].name, plan.files[i].name
-        if _continues(prev, p):
+        if continues(prev, p):
             continue
         plan.time_resets.add(i)
         if is_start is None or not _opens_with(plan.files[i], is_start):
             plan.missing.append(f"before {p}: files missing (a gap: the state is re-established)")
             plan.gaps_before.add(i)
-            if _stamp(prev) != _stamp(p):
+            if session_stamp(prev) != session_stamp(p):
                 plan.new_sessions.add(i)
-
-
-def _stamp(name: str) -> str | None:
-    from daemon.runtime.blackbox import NAME_RE
-
-    m = NAME_RE.match(name)
-    return m.group(1) if m else None
-
-
-def _continues(prev: str, name: str) -> bool:
-    from daemon.runtime.blackbox import NAME_RE
-
-    a, b = NAME_RE.match(prev), NAME_RE.match(name)
-    if a is None or b is None:
-        return False
-    return a.group(1) == b.group(1) and int(b.group(2)) == int(a.group(2)) + 1
 
 
 def _opens_with(path: Path, is_start: Callable[[Any], bool]) -> bool:
