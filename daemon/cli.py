@@ -65,7 +65,7 @@ def _lazy(module: str) -> Handler:
 _cmd_run = _lazy("daemon.runtime.service")
 _cmd_sim = _lazy("daemon.tools.sim.cli")
 _cmd_responder = _lazy("daemon.tools.sim.responder")
-_cmd_replay = _lazy("daemon.tools.replay.run")
+_cmd_replay = _lazy("daemon.tools.replay.cli")
 _cmd_evaluate = _lazy("daemon.tools.evaluate.run")
 _cmd_bench = _lazy("daemon.tools.bench.cli")
 

@@ -23,8 +23,11 @@ from daemon.config.settings import Config, load_config
 from daemon.core.faults import Fault
 from daemon.protocol.framed import START_FRESH, DaemonCore, LogKind
 from daemon.runtime.recorder import SyncRecorder
-from daemon.tools.replay.run import ReplayResult, play, replay, warmup_us
-from daemon.tools.replay.run import main as replay_main
+from daemon.tools.replay.cli import main as replay_main
+from daemon.tools.replay.play import play
+from daemon.tools.replay.result import ReplayResult
+from daemon.tools.replay.resync import warmup_us
+from daemon.tools.replay.run import replay
 from daemon.tools.sim.simulation import route_simulation
 from drivers.can.codec import Codec
 
@@ -578,7 +581,7 @@ def test_a_damaged_file_inside_a_directory_makes_the_state_unknown(
 def test_progress_only_on_a_terminal_and_not_when_disabled(cfg: Config) -> None:
     import io
 
-    from daemon.tools.replay.run import make_progress
+    from daemon.tools.replay.progress import make_progress
 
     class Tty(io.StringIO):
         def isatty(self) -> bool:

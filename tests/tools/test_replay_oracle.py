@@ -28,9 +28,10 @@ from reference_logs import MAKER
 from daemon.config.settings import Config, load_config
 from daemon.protocol.framed import LogKind
 from daemon.runtime.blackbox import gap_value_s
+from daemon.tools.replay.cli import main as replay_main
+from daemon.tools.replay.play import play_log
 from daemon.tools.replay.read import MAX_LINE_BYTES
-from daemon.tools.replay.run import main as replay_main
-from daemon.tools.replay.run import play_log, replay
+from daemon.tools.replay.run import replay
 from drivers.can.codec import Codec
 
 DATA = Path(__file__).resolve().parents[1] / "data"
