@@ -71,6 +71,7 @@ from can.io.csv import CSVReader
 from can.io.trc import TRCReader
 
 from daemon.runtime.blackbox_names import NAME_RE, continues, session_stamp
+from daemon.tools.replay.blfobjects import BlfObjects
 
 READABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4")
 LINE_FORMATS = (".csv", ".asc", ".log")
@@ -499,11 +500,11 @@ class FileFrames:
         except (*_TORN, BLFParseError) as exc:
             self.why = f"unreadable header ({exc})"
             return
-        yield from self._blf_objects(reader, raw)
+        yield from self._blf_objects(BlfObjects(reader), raw)
         if self.why is None:
             self.why = _blf_unfinished(self.path, reader)
 
-    def _blf_objects(self, reader: BLFReader, raw: BinaryIO) -> Iterator[Any]:
+    def _blf_objects(self, objects: BlfObjects, raw: BinaryIO) -> Iterator[Any]:
         base = OBJ_HEADER_BASE_STRUCT
         while True:
             offset = raw.tell()
@@ -522,39 +523,38 @@ class FileFrames:
             if len(body) < obj_size - base.size:
                 # The file ends inside this object: what of a container is there still inflates.
                 if obj_type == LOG_CONTAINER:
-                    yield from self._blf_container(reader, body, offset)
+                    yield from self._blf_container(objects, body, offset)
                 self.why = (
                     f"torn object at byte {offset} ({len(body) + base.size} of {obj_size} bytes)"
                 )
                 return
             raw.read(obj_size % 4)
             if obj_type == LOG_CONTAINER:
-                yield from self._blf_container(reader, body, offset)
+                yield from self._blf_container(objects, body, offset)
 
-    def _blf_container(self, reader: BLFReader, body: bytes, offset: int) -> Iterator[Any]:
+    def _blf_container(self, objects: BlfObjects, body: bytes, offset: int) -> Iterator[Any]:
         """The frames of one container; damage loses the container's frames up to the next
         object in it that parses (or all of them, if it does not inflate)."""
         try:
             data = _inflate(body)
         except (*_TORN, BLFParseError) as exc:
-            reader._tail = b""
+            objects.drop_tail()
             self._blf_lost = True  # an object may continue from it into the next container
             self._damaged(
                 f"byte {offset}", f"damaged container ({type(exc).__name__}: {exc})", resynced=True
             )
             return
-        data = reader._tail + data
-        reader._tail = b""
+        data = objects.take_tail() + data
         if self._blf_lost:  # skip the end of an object whose start was lost
             self._blf_lost = False
             data = data[max(0, data.find(_SIGNATURE)) :]
         while True:
             try:
-                yield from reader._parse_container(data)
+                yield from objects.parse(data)
                 return
             except (*_TORN, BLFParseError) as exc:
-                at = reader._pos
-                reader._tail = b""
+                at = objects.position
+                objects.drop_tail()
                 self._damaged(
                     f"byte {offset}",
                     f"damaged object {at} bytes into the container ({type(exc).__name__}: {exc})",
