@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--log",
         type=ca.output_file(ca.log_suffixes),
         metavar="FILE",
-        help="record every frame (.blf .asc .log .csv .trc .txt)",
+        help=f"record every frame ({' '.join(ca.LOG_SUFFIXES)})",
     )
     p.add_argument(
         "--summary-json",

@@ -28,14 +28,14 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
+from daemon.runtime.recorder import LOG_SUFFIXES, MF4_SUFFIX
+
 MAX_DURATION_S = 86_400.0
 """A day of driving, simulated or real: a longer run or a fault later than that is a typo."""
 MAX_SEED = 2**32 - 1
 MAX_SEEDS = 1000
 """Seeds per route and v_m in ``evaluate`` (each is two drives): past this, hours of runs."""
 SUMMARY_SUFFIXES = (".json",)
-LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".txt")
-"""What python-can's ``Logger`` writes without extras; ``.mf4`` only with asammdf installed."""
 
 
 def _float(text: str) -> float | None:
@@ -121,8 +121,9 @@ def fault_spec(text: str) -> str:
 
 
 def log_suffixes() -> tuple[str, ...]:
+    """What ``--log`` accepts: what python-can writes here (``daemon.runtime.recorder``)."""
     if importlib.util.find_spec("asammdf") is not None:
-        return (*LOG_SUFFIXES, ".mf4")
+        return (*LOG_SUFFIXES, MF4_SUFFIX)
     return LOG_SUFFIXES
 
 

@@ -71,9 +71,12 @@ from can.io.csv import CSVReader
 from can.io.trc import TRCReader
 
 from daemon.runtime.blackbox_names import NAME_RE, continues, session_stamp
+from daemon.runtime.recorder import MF4_SUFFIX
 from daemon.tools.replay.blfobjects import BlfObjects
 
-READABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4")
+READABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", MF4_SUFFIX)
+"""What replay reads: python-can's readers. Not ``.txt``, which python-can writes (its Printer,
+``daemon.runtime.recorder.LOG_SUFFIXES``) but cannot read back; ``.mf4`` needs asammdf."""
 LINE_FORMATS = (".csv", ".asc", ".log")
 MAX_LINE_BYTES = 4096
 MAX_BLF_OBJECT_BYTES = 16 * 1024 * 1024
