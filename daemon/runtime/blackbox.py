@@ -550,7 +550,11 @@ class BlackBoxRecorder(Recorder):
     def _queue_gap(self) -> None:
         """The run of drops ends here: a token in its place, for the writer to mark."""
         self._queue.append(
-            _Gap(self._lost_n, _finite(self._lost_first_s), _finite(self._lost_last_s))
+            _Gap(
+                frames=self._lost_n,
+                first_s=_finite(self._lost_first_s),
+                last_s=_finite(self._lost_last_s),
+            )
         )
         self._lost_n = 0
         self._lost_first_s = self._lost_last_s = None

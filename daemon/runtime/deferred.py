@@ -1,13 +1,13 @@
 """A recorder that cannot hold up the service: built in a thread, closed within a bound.
 
-The black box's directory and first file are created on the disk it records to; on a frozen or
-hung file system that ``mkdir`` blocked ``wheelassist run`` before its loop started, with
-nothing printed and SIGINT ignored. :class:`DeferredRecorder` builds the real recorder in a
-daemon thread: the service starts and drives whether or not it has come up (frames offered
-meanwhile are counted in ``dropped_not_ready``; a recording that comes up late starts
-mid-drive, which replay handles as it does a rotated file). ``close`` passes its bound on to
-the real recorder; the service calls it through ``close_recorder_within`` (a thread of its
-own), so that a writer asleep in the kernel cannot keep the process from exiting.
+Building a recorder touches the disk it records to (its directory, its first file), and a
+frozen or hung file system can block that indefinitely. :class:`DeferredRecorder` therefore
+builds the real recorder in a daemon thread: the service starts and drives whether or not it
+has come up (frames offered meanwhile are counted in ``dropped_not_ready``; a recording that
+comes up late starts mid-drive, which replay handles as it does a rotated file). ``close``
+passes its bound on to the real recorder; the service calls it through
+``close_recorder_within`` (a thread of its own), so that a writer asleep in the kernel cannot
+keep the process from exiting.
 """
 
 from __future__ import annotations

@@ -111,7 +111,7 @@ def play_log(
     finally:
         if opened:
             bus.shutdown()
-    return PlayResult(sent, _play_problems(source, back))
+    return PlayResult(sent=sent, problems=_play_problems(source, back))
 
 
 def _play_problems(source: LogSource, back: list[str]) -> list[str]:

@@ -415,7 +415,9 @@ class FileFrames:
     def _damaged(self, where: str, reason: str, *, resynced: bool) -> None:
         self.damage_count += 1
         if len(self.damage) < DAMAGE_KEPT:
-            self.damage.append(Damage(self.path.name, where, reason, resynced))
+            self.damage.append(
+                Damage(file=self.path.name, where=where, reason=reason, resynced=resynced)
+            )
         if not resynced:
             self.unresynced = True
             self.why = f"cannot resynchronise ({where}{': ' if reason else ''}{reason})"

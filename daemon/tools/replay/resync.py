@@ -310,14 +310,14 @@ class ReplayMachine:
         if self.keep_ticks:
             res.tick_log.append(
                 ReplayedTick(
-                    t_us,
-                    t_s,
-                    bus_ok,
-                    tf.wheel_command[1],
-                    marker if bus_ok else None,
-                    out.mode,
-                    out.fault_bits,
-                    compared,
+                    t_us=t_us,
+                    t_s=t_s,
+                    bus_ok=bus_ok,
+                    wheel=tf.wheel_command[1],
+                    logged_wheel=marker if bus_ok else None,
+                    mode=out.mode,
+                    fault_bits=out.fault_bits,
+                    compared=compared,
                 )
             )
         if not self.exact and (not self.established or self.tainted):
@@ -346,7 +346,9 @@ class ReplayMachine:
             and out.mode in (Mode.ASSIST, Mode.USER_ONLY)
             and self._stick_neutral(t_us)
         ):
-            self.candidate = _Candidate(t_us, out.fault_bits, wheel_counter)
+            self.candidate = _Candidate(
+                t_us=t_us, fault_bits=out.fault_bits, wheel_counter=wheel_counter
+            )
         self.prev_both_stopped = both_stopped
 
     def _counter(self, name: str, data: bytes) -> int:
@@ -448,7 +450,7 @@ class ReplayMachine:
     ) -> None:
         """A RECORDING_GAP marker: reported, checked against the data around it (module
         docstring: Gaps), then a gap like any other."""
-        marker = RecordingGap(index, t_s, frames, span_s)
+        marker = RecordingGap(frame_index=index, t_s=t_s, frames=frames, span_s=span_s)
         self.result.recording_gaps.append(marker)
         self.gap()
         capacity = math.ceil((span_s + GAP_SLACK_S) * self.max_frames_per_s)
