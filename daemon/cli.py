@@ -61,7 +61,7 @@ def _lazy(module: str) -> Handler:
 _cmd_run = _lazy("daemon.runtime.service")
 _cmd_sim = _lazy("daemon.tools.sim.cli")
 _cmd_responder = _lazy("daemon.tools.sim.responder")
-_cmd_replay = _lazy("daemon.tools.replay.run")
+_cmd_replay = _lazy("daemon.tools.replay.cli")
 _cmd_evaluate = _lazy("daemon.tools.evaluate.run")
 _cmd_bench = _lazy("daemon.tools.bench.cli")
 
@@ -88,7 +88,7 @@ def _add_sim(add_parser: AddParser) -> None:
         "--log",
         type=ca.output_file(ca.log_suffixes),
         metavar="FILE",
-        help="record every frame (.blf .asc .log .csv .trc .txt)",
+        help=f"record every frame ({' '.join(ca.LOG_SUFFIXES)})",
     )
     p.add_argument(
         "--summary-json",

@@ -25,14 +25,13 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
+from daemon.runtime.recorder import LOG_SUFFIXES, MF4_SUFFIX
 from daemon.tools.sim.bounds import MAX_DURATION_S
 
 MAX_SEED = 2**32 - 1
 MAX_SEEDS = 1000
 """Seeds per route and v_m in ``evaluate`` (each is two drives): past this, hours of runs."""
 SUMMARY_SUFFIXES = (".json",)
-LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".txt")
-"""What python-can's ``Logger`` writes without extras; ``.mf4`` only with asammdf installed."""
 
 
 def _float(text: str) -> float | None:
@@ -118,8 +117,9 @@ def fault_spec(text: str) -> str:
 
 
 def log_suffixes() -> tuple[str, ...]:
+    """What ``--log`` accepts: what python-can writes here (``daemon.runtime.recorder``)."""
     if importlib.util.find_spec("asammdf") is not None:
-        return (*LOG_SUFFIXES, ".mf4")
+        return (*LOG_SUFFIXES, MF4_SUFFIX)
     return LOG_SUFFIXES
 
 

@@ -31,7 +31,7 @@ found, when a BLF damage has no ``LOBJ`` after it, or in a format without resync
 (.trc, .mf4) at a damaged record that is not its last.
 
 Directories. A directory is one recording. If it holds black-box files
-(``daemon.runtime.blackbox.NAME_RE``), they are its recording in name order (sessions by their
+(``daemon.runtime.blackbox_names.NAME_RE``), they are its recording in name order (sessions by their
 start time,
 files of a session by sequence); where a file does not continue the one before it (a new session, or
 files the recorder deleted to make room: it keeps the newest, and files holding a stop longer), the
@@ -39,7 +39,7 @@ state is unknown there, as at a gap, and the clock may start again lower (``File
 ``FilePlan.missing``); any other log file there is *foreign*. Otherwise its log files are ordered by
 the time of their first frame. A file that holds none of the daemon's own frames within its first
 ``PEEK_FRAMES`` is not a wheelassist recording and is foreign too. Foreign files are reported and
-not replayed; ``--compare`` fails on them (``daemon.tools.replay.run``).
+not replayed; ``--compare`` fails on them (``daemon.tools.replay.result``).
 """
 
 from __future__ import annotations
@@ -70,7 +70,13 @@ from can.io.canutils import CanutilsLogReader
 from can.io.csv import CSVReader
 from can.io.trc import TRCReader
 
-READABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4")
+from daemon.runtime.blackbox_names import NAME_RE, continues, session_stamp
+from daemon.runtime.recorder import MF4_SUFFIX
+from daemon.tools.replay.blfobjects import BlfObjects
+
+READABLE_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", MF4_SUFFIX)
+"""What replay reads: python-can's readers. Not ``.txt``, which python-can writes (its Printer,
+``daemon.runtime.recorder.LOG_SUFFIXES``) but cannot read back; ``.mf4`` needs asammdf."""
 LINE_FORMATS = (".csv", ".asc", ".log")
 MAX_LINE_BYTES = 4096
 MAX_BLF_OBJECT_BYTES = 16 * 1024 * 1024
@@ -193,8 +199,6 @@ def plan_files(
     if not is_dir:
         check_log_file(path)
         return FilePlan([path])
-    from daemon.runtime.blackbox import NAME_RE
-
     candidates = _candidates(path)
     plan = FilePlan([])
     black_box = [p for p in candidates if NAME_RE.match(p.name)]
@@ -241,30 +245,14 @@ def _check_sessions(plan: FilePlan, is_start: Callable[[Any], bool] | None) -> N
     there (replay re-establishes it, a gap) and the clock may start again lower."""
     for i in range(1, len(plan.files)):
         prev, p = plan.files[i - 1].name, plan.files[i].name
-        if _continues(prev, p):
+        if continues(prev, p):
             continue
         plan.time_resets.add(i)
         if is_start is None or not _opens_with(plan.files[i], is_start):
             plan.missing.append(f"before {p}: files missing (a gap: the state is re-established)")
             plan.gaps_before.add(i)
-            if _stamp(prev) != _stamp(p):
+            if session_stamp(prev) != session_stamp(p):
                 plan.new_sessions.add(i)
-
-
-def _stamp(name: str) -> str | None:
-    from daemon.runtime.blackbox import NAME_RE
-
-    m = NAME_RE.match(name)
-    return m.group(1) if m else None
-
-
-def _continues(prev: str, name: str) -> bool:
-    from daemon.runtime.blackbox import NAME_RE
-
-    a, b = NAME_RE.match(prev), NAME_RE.match(name)
-    if a is None or b is None:
-        return False
-    return a.group(1) == b.group(1) and int(b.group(2)) == int(a.group(2)) + 1
 
 
 def _opens_with(path: Path, is_start: Callable[[Any], bool]) -> bool:
@@ -427,7 +415,9 @@ class FileFrames:
     def _damaged(self, where: str, reason: str, *, resynced: bool) -> None:
         self.damage_count += 1
         if len(self.damage) < DAMAGE_KEPT:
-            self.damage.append(Damage(self.path.name, where, reason, resynced))
+            self.damage.append(
+                Damage(file=self.path.name, where=where, reason=reason, resynced=resynced)
+            )
         if not resynced:
             self.unresynced = True
             self.why = f"cannot resynchronise ({where}{': ' if reason else ''}{reason})"
@@ -515,11 +505,11 @@ class FileFrames:
         except (*_TORN, BLFParseError) as exc:
             self.why = f"unreadable header ({exc})"
             return
-        yield from self._blf_objects(reader, raw)
+        yield from self._blf_objects(BlfObjects(reader), raw)
         if self.why is None:
             self.why = _blf_unfinished(self.path, reader)
 
-    def _blf_objects(self, reader: BLFReader, raw: BinaryIO) -> Iterator[Any]:
+    def _blf_objects(self, objects: BlfObjects, raw: BinaryIO) -> Iterator[Any]:
         base = OBJ_HEADER_BASE_STRUCT
         while True:
             offset = raw.tell()
@@ -538,39 +528,38 @@ class FileFrames:
             if len(body) < obj_size - base.size:
                 # The file ends inside this object: what of a container is there still inflates.
                 if obj_type == LOG_CONTAINER:
-                    yield from self._blf_container(reader, body, offset)
+                    yield from self._blf_container(objects, body, offset)
                 self.why = (
                     f"torn object at byte {offset} ({len(body) + base.size} of {obj_size} bytes)"
                 )
                 return
             raw.read(obj_size % 4)
             if obj_type == LOG_CONTAINER:
-                yield from self._blf_container(reader, body, offset)
+                yield from self._blf_container(objects, body, offset)
 
-    def _blf_container(self, reader: BLFReader, body: bytes, offset: int) -> Iterator[Any]:
+    def _blf_container(self, objects: BlfObjects, body: bytes, offset: int) -> Iterator[Any]:
         """The frames of one container; damage loses the container's frames up to the next
         object in it that parses (or all of them, if it does not inflate)."""
         try:
             data = _inflate(body)
         except (*_TORN, BLFParseError) as exc:
-            reader._tail = b""
+            objects.drop_tail()
             self._blf_lost = True  # an object may continue from it into the next container
             self._damaged(
                 f"byte {offset}", f"damaged container ({type(exc).__name__}: {exc})", resynced=True
             )
             return
-        data = reader._tail + data
-        reader._tail = b""
+        data = objects.take_tail() + data
         if self._blf_lost:  # skip the end of an object whose start was lost
             self._blf_lost = False
             data = data[max(0, data.find(_SIGNATURE)) :]
         while True:
             try:
-                yield from reader._parse_container(data)
+                yield from objects.parse(data)
                 return
             except (*_TORN, BLFParseError) as exc:
-                at = reader._pos
-                reader._tail = b""
+                at = objects.position
+                objects.drop_tail()
                 self._damaged(
                     f"byte {offset}",
                     f"damaged object {at} bytes into the container ({type(exc).__name__}: {exc})",
