@@ -30,7 +30,9 @@ from daemon.core.tick import (
     initial_state,
     tick,
 )
-from drivers.can.codec import Codec, Receiver, Transmitter
+from drivers.can.codec import Codec
+from drivers.can.receiver import Receiver
+from drivers.can.transmitter import Transmitter
 
 CHAIR_MESSAGES = ("Joystick", "WheelEncoders", "WheelSpeeds", "ImuGyro", "ImuAccel", "ChairStatus")
 

@@ -1,28 +1,15 @@
 """End-to-end protection of every frame: CRC-8 SAE J1850 and a 4-bit alive counter.
 
-The scheme is pinned (config/whill.dbc's global comment states it too) so that other
-implementations can interoperate:
+- ``Crc`` (byte 7): CRC-8 SAE J1850 (polynomial 0x1D, initial value and final XOR 0xFF, not
+  reflected) over the two identifier bytes, little-endian, then payload bytes 0-6
+  (``frame_crc``), so a frame under the wrong identifier fails it.
+- ``Counter`` (low nibble of byte 6): +1 modulo 16 per frame of a message (``TxCounters``).
+- ``CounterChecker``: the receiver's side; steps of 1..max_gap are accepted (step - 1 frames
+  lost), a repeat or a larger step is rejected, and after a wrong sequence the frames are
+  rejected until ``sync_steps`` good steps have confirmed the new one (``SYNC``).
 
-- ``Crc`` (byte 7): CRC-8 SAE J1850, polynomial 0x1D, initial value 0xFF, final XOR 0xFF,
-  not reflected, over the two bytes of the frame identifier in little-endian order followed
-  by payload bytes 0-6. Covering the identifier means a frame delivered under the wrong
-  identifier (a masquerade, or a corrupted identifier) fails the CRC even though its DLC fits.
-- ``Counter`` (low nibble of byte 6): +1 modulo 16 for every frame a sender sends of that
-  message (``TxCounters``).
-- Receiver (``CounterChecker``): a step of 1 is fine; a step of 2..max_gap is fine with
-  step - 1 frames counted as lost; a step of 0 is a repeated frame and a larger step a wrong
-  sequence, both rejected. The first frame after start or after ``reset`` becomes the reference
-  and is accepted (``INITIAL``). After a wrong sequence the next frame (that already passed its
-  CRC) becomes the new reference but is rejected, and so are the frames after it until
-  ``sync_steps`` consecutive steps of 1..max_gap have confirmed the sequence: the frame that
-  completes the last of them is the first accepted again (``SYNC``, after AUTOSAR E2E's sync
-  counter). Otherwise a sender whose counter keeps jumping would get every second frame through.
-  A repeated frame does not start a re-synchronisation: it leaves the reference where it was, so
-  nothing repeated is ever accepted, and the benign CAN double reception (an error in the last
-  bit of end-of-frame makes the sender retransmit a frame some receivers already took) must not
-  cost the good frame after it.
-
-Everything here is pure: no clock, no I/O.
+The full rules, and why: docs/protocol.md ("End-to-end protection"). Everything here is
+pure: no clock, no I/O.
 """
 
 from __future__ import annotations
@@ -35,7 +22,10 @@ CRC8_J1850_POLY = 0x1D
 CRC8_J1850_INIT = 0xFF
 CRC8_J1850_XOR_OUT = 0xFF
 
-COUNTER_MODULO = 16
+COUNTER_BITS = 4
+COUNTER_MODULO = 1 << COUNTER_BITS
+COUNTER_MASK = COUNTER_MODULO - 1
+"""A counter's largest value, and the mask that takes it out of its byte."""
 DEFAULT_MAX_GAP = 3
 DEFAULT_SYNC_STEPS = 1
 """One confirming step is the least that stops every second frame of a jumping counter: with it
@@ -44,6 +34,9 @@ reference), 20 ms at 100 Hz, one more than without re-synchronisation."""
 MAX_SYNC_STEPS = COUNTER_MODULO - 1
 PAYLOAD_CRC_BYTES = 7
 """The CRC covers payload bytes 0-6; byte 7 carries it."""
+CRC_START_BIT = 8 * PAYLOAD_CRC_BYTES
+MAX_STANDARD_ID = 0x7FF
+"""The largest 11-bit CAN identifier."""
 
 
 def _make_table(poly: int) -> bytes:
@@ -83,7 +76,7 @@ def crc8_j1850(
 
 def id_bytes(arbitration_id: int) -> bytes:
     """The two identifier bytes the CRC starts with (little-endian, 11-bit identifier)."""
-    if not 0 <= arbitration_id <= 0x7FF:
+    if not 0 <= arbitration_id <= MAX_STANDARD_ID:
         raise ValueError(f"not an 11-bit CAN identifier: {arbitration_id!r}")
     return arbitration_id.to_bytes(2, "little")
 
@@ -127,12 +120,12 @@ class CounterCheck:
     """This frame set a fresh reference (INITIAL, or the first SYNC after a wrong sequence)."""
 
 
-_INITIAL = CounterCheck(CounterStatus.INITIAL, new_reference=True)
-_OK = CounterCheck(CounterStatus.OK)
-_REPEATED = CounterCheck(CounterStatus.REPEATED)
-_WRONG = CounterCheck(CounterStatus.WRONG_SEQUENCE)
-_SYNC_REFERENCE = CounterCheck(CounterStatus.SYNC, new_reference=True)
-_SYNC = CounterCheck(CounterStatus.SYNC)
+_INITIAL = CounterCheck(status=CounterStatus.INITIAL, new_reference=True)
+_OK = CounterCheck(status=CounterStatus.OK)
+_REPEATED = CounterCheck(status=CounterStatus.REPEATED)
+_WRONG = CounterCheck(status=CounterStatus.WRONG_SEQUENCE)
+_SYNC_REFERENCE = CounterCheck(status=CounterStatus.SYNC, new_reference=True)
+_SYNC = CounterCheck(status=CounterStatus.SYNC)
 
 
 def validate_max_gap(max_gap: int) -> int:
@@ -142,6 +135,17 @@ def validate_max_gap(max_gap: int) -> int:
     if not 1 <= max_gap <= COUNTER_MODULO - 1:
         raise ValueError(f"max_gap must be within [1, {COUNTER_MODULO - 1}], got {max_gap}")
     return max_gap
+
+
+def validate_counter(name: str, counter: int) -> int:
+    """A counter a sender may put on a frame of ``name``: an int in 0..15 (ValueError else)."""
+    if (
+        isinstance(counter, bool)
+        or not isinstance(counter, int)
+        or not 0 <= counter <= COUNTER_MASK
+    ):
+        raise ValueError(f"{name}: counter must be an int in 0..{COUNTER_MASK}, got {counter!r}")
+    return counter
 
 
 def validate_sync_steps(sync_steps: int) -> int:
@@ -172,7 +176,7 @@ class CounterChecker:
         """Keys re-synchronising after a wrong sequence: steps still to confirm."""
 
     def check(self, key: Hashable, counter: int) -> CounterCheck:
-        counter &= COUNTER_MODULO - 1
+        counter &= COUNTER_MASK
         last = self._last.get(key)
         sync = self._sync
         if last is None:
@@ -197,7 +201,7 @@ class CounterChecker:
                     sync[key] = remaining - 1
                     return _SYNC
                 del sync[key]
-        return _OK if step == 1 else CounterCheck(CounterStatus.OK_SOME_LOST, step - 1)
+        return _OK if step == 1 else CounterCheck(status=CounterStatus.OK_SOME_LOST, lost=step - 1)
 
     def reset(self, key: Hashable | None = None) -> None:
         """Forget the reference of one message (e.g. its sender rebooted), or of all.
@@ -245,14 +249,19 @@ class TxCounters:
 
 
 __all__ = [
+    "COUNTER_BITS",
+    "COUNTER_MASK",
     "COUNTER_MODULO",
     "CRC8_J1850_INIT",
     "CRC8_J1850_POLY",
     "CRC8_J1850_TABLE",
     "CRC8_J1850_XOR_OUT",
+    "CRC_START_BIT",
     "DEFAULT_MAX_GAP",
     "DEFAULT_SYNC_STEPS",
+    "MAX_STANDARD_ID",
     "MAX_SYNC_STEPS",
+    "PAYLOAD_CRC_BYTES",
     "CounterCheck",
     "CounterChecker",
     "CounterStatus",
@@ -262,6 +271,7 @@ __all__ = [
     "frame_crc",
     "id_bytes",
     "id_register",
+    "validate_counter",
     "validate_max_gap",
     "validate_sync_steps",
 ]

@@ -67,8 +67,10 @@ from dataclasses import dataclass, field
 
 from daemon.core.frames import Decoded, Rejected, RejectReason
 from daemon.core.params import param, spec_of
-from drivers.can.codec import Codec, Receiver, ReceiverStats, SignalSpec
+from drivers.can.codec import Codec
 from drivers.can.e2e import COUNTER_MODULO, PAYLOAD_CRC_BYTES, frame_crc
+from drivers.can.layout import SignalSpec
+from drivers.can.receiver import Receiver, ReceiverStats
 from drivers.whill_sim.model import ChairTruth, ErrorCode, SensorReadings, WhillModel
 from drivers.whill_sim.stick import BUTTON_ASSIST_TOGGLE, BUTTON_PROFILE_STEP, JoystickSource
 

@@ -36,7 +36,9 @@ from drivers.can.bus import (
     open_bus,
     receive_filters,
 )
-from drivers.can.codec import Codec, Receiver, Transmitter
+from drivers.can.codec import Codec
+from drivers.can.receiver import Receiver
+from drivers.can.transmitter import Transmitter
 
 T = TypeVar("T")
 CODEC = Codec.from_dbc()
@@ -670,7 +672,9 @@ def test_classify_by_errno_carried_as_cause() -> None:
 SOCKETCAN_GUEST = r"""
 import asyncio, json, subprocess, time
 from drivers.can.bus import AsyncFrameSource, BusConfig, BusError, Frame, FrameSender, open_bus
-from drivers.can.codec import (Codec, Receiver, Transmitter)
+from drivers.can.codec import Codec
+from drivers.can.receiver import Receiver
+from drivers.can.transmitter import Transmitter
 from daemon.core.frames import Decoded
 
 JOY = {"Forward": 0.5, "Side": -0.25, "ForwardInv": -0.5, "SideInv": 0.25, "Buttons": 1}

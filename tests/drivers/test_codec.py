@@ -15,8 +15,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from daemon.core.frames import Decoded, Rejected, RejectReason
-from drivers.can.codec import BENCHMARK_SAMPLES, Codec, DbcError, Receiver, Transmitter, benchmark
+from drivers.can.codec import Codec
 from drivers.can.dbc import load_database
+from drivers.can.layout import DbcError
+from drivers.can.receiver import Receiver
+from drivers.can.transmitter import Transmitter
 
 DB: Database = load_database()
 CODEC = Codec(DB)
@@ -577,18 +580,3 @@ def test_transmitter_counter_can_be_set_and_read() -> None:
     assert tx.counter("WheelCommand") == 1  # refusals change nothing
     tx.reset("WheelCommand")
     assert tx.counter("WheelCommand") == 0
-
-
-# ---- cost ------------------------------------------------------------------------------------
-
-
-def test_benchmark_reports_both_paths(capsys: pytest.CaptureFixture[str]) -> None:
-    """Prints the per-frame decode cost (run with -s to see it); no timing is asserted."""
-    result = benchmark(CODEC, frames=2000)
-    for name in BENCHMARK_SAMPLES:
-        for path in ("cantools_decode_us", "fast_values_us", "receiver_full_us"):
-            assert result[f"{name}.{path}"] > 0.0
-    with capsys.disabled():
-        print()
-        for key, value in result.items():
-            print(f"  {key:34s} {value:6.2f} us/frame")

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from daemon.core.frames import Decoded, Rejected, RejectReason
 from daemon.core.sections import Timing
-from drivers.can.codec import Codec, Receiver, Transmitter
+from drivers.can.codec import Codec
 from drivers.can.e2e import (
     DEFAULT_SYNC_STEPS,
     CounterChecker,
@@ -21,6 +21,8 @@ from drivers.can.e2e import (
     frame_crc,
     id_register,
 )
+from drivers.can.receiver import Receiver
+from drivers.can.transmitter import Transmitter
 
 
 def crc8_bitwise(data: bytes, init: int = 0xFF, xor_out: int = 0xFF) -> int:

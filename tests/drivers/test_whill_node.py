@@ -23,7 +23,9 @@ from hypothesis import strategies as st
 from daemon.core.frames import Decoded, Rejected, RejectReason
 from daemon.core.safety import brake_deadline_s
 from daemon.tools.sim.routes import ScriptedJoystick
-from drivers.can.codec import Codec, Receiver, Transmitter
+from drivers.can.codec import Codec
+from drivers.can.receiver import Receiver
+from drivers.can.transmitter import Transmitter
 from drivers.whill_sim.model import ErrorCode, WhillModel, WhillParams
 from drivers.whill_sim.node import (
     SENT_MESSAGES,

@@ -38,7 +38,7 @@ from daemon.core.tick import TILT_FILTER_TAU_S, Mode
 from daemon.tools.sim.faultinject import CATALOGUE, INPUT_MESSAGES, hooks_from_specs, parse_spec
 from daemon.tools.sim.routes import RouteFollower, viviani_route
 from daemon.tools.sim.simulation import Simulation, route_simulation
-from drivers.can.codec import Receiver
+from drivers.can.receiver import Receiver
 from drivers.whill_sim.model import WhillParams
 from drivers.whill_sim.stick import JoystickSample, PoseLike
 

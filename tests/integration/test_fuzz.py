@@ -2,7 +2,7 @@
 
 Three layers, each fed what it could meet in the worst case:
 
-* the receiver (``drivers.can.codec.Receiver`` and ``drivers.can.e2e``) on arbitrary frames and on
+* the receiver (``drivers.can.receiver.Receiver``, ``drivers.can.e2e``) on arbitrary frames and on
   valid frame streams with damage: no exception escapes, every frame is either accepted, with
   every value finite and inside its DBC range, or rejected with a named reason, and the counts
   add up. When ``atheris`` is importable the same harness also runs under its coverage-guided
@@ -50,8 +50,9 @@ from daemon.core.frames import Decoded, Rejected, RejectReason
 from daemon.core.safety import Limits, scale_limits, stop_deadline_s
 from daemon.core.tick import GRAVITY_MPS2, Reload, TickInputs, initial_state, tick
 from daemon.protocol.framed import CHAIR_MESSAGES, DaemonCore
-from drivers.can.codec import Codec, Receiver
+from drivers.can.codec import Codec
 from drivers.can.e2e import COUNTER_MODULO
+from drivers.can.receiver import Receiver
 
 EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "0")) or None
 CODEC = Codec.from_dbc()
@@ -704,7 +705,7 @@ ATHERIS_BOOTSTRAP = """
 import sys
 import atheris
 with atheris.instrument_imports(include=["daemon", "drivers"]):
-    import daemon.protocol.framed, daemon.core.tick, drivers.can.codec, drivers.can.e2e
+    import daemon.protocol.framed, daemon.core.tick, drivers.can.receiver, drivers.can.e2e
 sys.path.insert(0, sys.argv.pop(1))
 import test_fuzz
 atheris.Setup(sys.argv, test_fuzz._atheris_one_input)

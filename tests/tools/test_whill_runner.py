@@ -34,7 +34,9 @@ from daemon.config.loader import ConfigError
 from daemon.core.frames import Decoded
 from daemon.core.safety import brake_deadline_s
 from daemon.tools.sim.responder import load_script_csv, main, run_responder
-from drivers.can.codec import Codec, Receiver, Transmitter
+from drivers.can.codec import Codec
+from drivers.can.receiver import Receiver
+from drivers.can.transmitter import Transmitter
 from drivers.whill_sim.model import WhillModel, WhillParams
 from drivers.whill_sim.node import SENT_MESSAGES, WhillNode
 from drivers.whill_sim.stick import NEUTRAL

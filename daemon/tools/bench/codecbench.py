@@ -46,7 +46,8 @@ def run(frames: int = 4000, repeats: int = 31) -> dict[str, float]:
     from daemon.config.settings import load_config
     from daemon.protocol.framed import CHAIR_MESSAGES
     from daemon.tools.bench.baseline import BaselineDaemon
-    from drivers.can.codec import Codec, Receiver
+    from drivers.can.codec import Codec
+    from drivers.can.receiver import Receiver
 
     codec = Codec.from_dbc()
     stream: list[tuple[str, int, bytes]] = []

@@ -181,8 +181,9 @@ from daemon.protocol.framed import (
     TickFrames,
 )
 from daemon.tools.replay.read import Damage, LogSource, base_suffix, plan_files
-from drivers.can.codec import Codec, Transmitter
+from drivers.can.codec import Codec
 from drivers.can.e2e import COUNTER_MODULO
+from drivers.can.transmitter import Transmitter
 
 OWN_MESSAGES = ("WheelCommand", "AssistStatus", "AssistState", "LogEvent")
 DIRECTION_PEEK_FRAMES = 10_000
