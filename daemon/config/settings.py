@@ -11,7 +11,7 @@ validation alone):
 - ``limits``     the hard envelope (``daemon.core.safety.Limits``)
 - ``estimator``  ``daemon.core.estimator.EstimatorParams``
 - ``profiles``, ``timing``, ``monitor``, ``recording``: ``daemon.config.sections``
-- ``bus``        ``drivers.can.bus.BusConfig``
+- ``bus``        ``drivers.can.busconfig.BusConfig``
 - ``simulation`` the offline tools' settings (``daemon.config.sections.Simulation``): only
                  ``load_config(..., simulation=True)`` (sim, evaluate, replay, ``check-config
                  --simulation``) accepts it; ``lift_limits`` lets the envelope's limits past the
@@ -40,7 +40,7 @@ from daemon.core.safety import Limits, check_consistency
 from daemon.core.sections import Monitor, Profiles, Timing
 from daemon.core.tick import Settings
 from daemon.core.vehicle import Vehicle
-from drivers.can.bus import BusConfig
+from drivers.can.busconfig import BusConfig
 
 REPO_CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 DEFAULT_CONFIG_PATH = REPO_CONFIG_DIR / "default.yaml"

@@ -12,7 +12,7 @@ conversion rounds up twice (asyncio passes ``ceil(t * 1e3) * 1e-3`` on, and for 
 the thread twice per tick, and on the machine the benchmark runs on a wake-up cost about
 100 us of CPU, a quarter of a tick's own work. Nothing else on the loop needs to be served
 sooner than within one period: frames are read by their own thread
-(``drivers.can.bus.AsyncFrameSource``) and taken in by the tick.
+(``drivers.can.source.AsyncFrameSource``) and taken in by the tick.
 
 A tick later than half a period is counted as missed; when the loop fell behind by whole
 periods, those deadlines are skipped rather than run in a burst (a burst of stale ticks would

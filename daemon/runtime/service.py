@@ -3,7 +3,7 @@
 One event loop, three jobs:
 - the ticker: at ``timing.tick_hz`` on the monotonic clock (``daemon.runtime.scheduler.Ticker``,
   drift-free), each tick first takes every frame the reader thread of
-  ``drivers.can.bus.AsyncFrameSource`` has queued since the last one (``poll``: in arrival order,
+  ``drivers.can.source.AsyncFrameSource`` has queued since the last one (``poll``: in arrival order,
   each stamped with its arrival time, the bus timestamp where it is plausible) into
   ``DaemonCore.on_frame`` (E2E check, decode), then reads the clock, so that every frame
   received before the tick's time is decided on in that tick; ``DaemonCore.run_tick``
@@ -61,15 +61,10 @@ from daemon.runtime.logsetup import RateLimitedLog, configure, flush_logs
 from daemon.runtime.notify import Notifier, watchdog_interval_us
 from daemon.runtime.reloader import Reloader, ReloadResult
 from daemon.runtime.scheduler import Ticker, monotonic_us
-from drivers.can.bus import (
-    AsyncFrameSource,
-    BusError,
-    BusErrorKind,
-    BusOpenError,
-    Frame,
-    FrameSender,
-    open_bus,
-)
+from drivers.can.bus import open_bus
+from drivers.can.buserror import BusError, BusErrorKind, BusOpenError
+from drivers.can.sender import FrameSender
+from drivers.can.source import AsyncFrameSource, Frame
 
 if TYPE_CHECKING:
     from daemon.runtime.deferred import DeferredRecorder

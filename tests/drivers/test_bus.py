@@ -1,5 +1,6 @@
-"""drivers.can.bus: config declarations, opening, the virtual-bus round trip through the guarded
-asyncio source, errors surfacing as BusError values (never hangs, never exceptions), timeouts."""
+"""Bus access (drivers.can.busconfig, bus, source, sender, buserror, stamps): config declarations,
+opening, the virtual-bus round trip through the guarded asyncio source, errors surfacing as
+BusError values (never hangs, never exceptions), timeouts."""
 
 from __future__ import annotations
 
@@ -22,22 +23,20 @@ import pytest
 from daemon.config.loader import build
 from daemon.core.frames import Decoded
 from daemon.core.params import spec_of
-from drivers.can.bus import (
-    BUS_STAMP_MAX_AGE_US,
+from drivers.can.bus import open_bus, receive_filters
+from drivers.can.busconfig import BusConfig
+from drivers.can.buserror import (
     CAN_ERR_BUSOFF,
-    AsyncFrameSource,
-    BusConfig,
     BusError,
     BusErrorKind,
     BusOpenError,
-    Frame,
-    FrameSender,
     classify_error,
-    open_bus,
-    receive_filters,
 )
 from drivers.can.codec import Codec
 from drivers.can.receiver import Receiver
+from drivers.can.sender import FrameSender
+from drivers.can.source import AsyncFrameSource, Frame
+from drivers.can.stamps import BUS_STAMP_MAX_AGE_US
 from drivers.can.transmitter import Transmitter
 
 T = TypeVar("T")
@@ -671,7 +670,11 @@ def test_classify_by_errno_carried_as_cause() -> None:
 
 SOCKETCAN_GUEST = r"""
 import asyncio, json, subprocess, time
-from drivers.can.bus import AsyncFrameSource, BusConfig, BusError, Frame, FrameSender, open_bus
+from drivers.can.bus import open_bus
+from drivers.can.busconfig import BusConfig
+from drivers.can.buserror import BusError
+from drivers.can.sender import FrameSender
+from drivers.can.source import AsyncFrameSource, Frame
 from drivers.can.codec import Codec
 from drivers.can.receiver import Receiver
 from drivers.can.transmitter import Transmitter

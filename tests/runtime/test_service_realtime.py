@@ -224,7 +224,8 @@ def test_a_failed_reopen_is_tried_again_with_the_next_backoff(
     """The bus closes under the service: it reopens with backoff, and keeps trying for as long
     as opening fails (here twice), then resumes reading. Counts only, no timing asserted."""
     import daemon.runtime.service as service_module
-    from drivers.can.bus import BusOpenError, open_bus
+    from drivers.can.bus import open_bus
+    from drivers.can.buserror import BusOpenError
 
     channel = f"svc-{uuid.uuid4().hex[:8]}"
     cfg = load_config(
@@ -296,7 +297,8 @@ def test_a_frame_is_never_stamped_before_the_previous_tick() -> None:
     """A frame that arrived before the last tick but reached the loop after it (a late reader)
     is taken in at that tick's time: new to this tick (an implausible encoder step among such
     frames is judged), and the recording stays in time order. Later arrivals keep theirs."""
-    from drivers.can.bus import BusError, BusErrorKind, Frame
+    from drivers.can.buserror import BusError, BusErrorKind
+    from drivers.can.source import Frame
 
     cfg = load_config(None, ["bus.interface=virtual", "recording.enabled=false"])
     recorder = _ListRecorder()
@@ -330,8 +332,8 @@ def test_encoder_frames_bunched_behind_a_late_tick_are_no_implausible_jump() -> 
     tick: each keeps a stamp of its own (the floor, then 1 us apart), so none is dropped as a
     duplicate sample and the step after them is one frame's, not an encoder jump."""
     from daemon.core.faults import Fault
-    from drivers.can.bus import Frame
     from drivers.can.codec import Codec
+    from drivers.can.source import Frame
 
     codec = Codec.from_dbc()
     cfg = load_config(None, ["bus.interface=virtual", "recording.enabled=false"])

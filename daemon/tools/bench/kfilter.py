@@ -28,7 +28,8 @@ GUEST = r"""
 import json, random, socket, struct
 import can
 from daemon.protocol.framed import CHAIR_MESSAGES
-from drivers.can.bus import BusConfig, open_bus
+from drivers.can.bus import open_bus
+from drivers.can.busconfig import BusConfig
 from drivers.can.codec import Codec
 
 codec = Codec.from_dbc()

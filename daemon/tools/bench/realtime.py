@@ -121,7 +121,8 @@ def _wheelassist(cfg: Any, log: TickLog, joystick_id: int, wheel_id: int) -> Har
     from daemon.protocol.framed import CHAIR_MESSAGES
     from daemon.runtime.notify import Notifier
     from daemon.runtime.scheduler import Ticker, TickTiming
-    from drivers.can.bus import Frame, open_bus
+    from drivers.can.bus import open_bus
+    from drivers.can.source import Frame
 
     codec = Codec.from_dbc()
     bus = open_bus(cfg.bus, receive_ids=[codec.arbitration_id(n) for n in CHAIR_MESSAGES])

@@ -1411,7 +1411,7 @@ def play_log(
     The daemon's own frames (WheelCommand, status, LogEvent) are never sent, so the daemon
     under test, not the recording, commands the chair. A frame whose time goes back is not
     sent (``can.MessageSync`` would send it at once, out of the recorded timing). Raises
-    ``drivers.can.bus.BusOpenError`` if the bus cannot be opened, LogPathError for no log.
+    ``drivers.can.buserror.BusOpenError`` if the bus cannot be opened, LogPathError for no log.
     """
     from drivers.can.bus import open_bus
 
@@ -1495,7 +1495,7 @@ def main(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return ExitCode.CONFIG
-        from drivers.can.bus import BusOpenError
+        from drivers.can.buserror import BusOpenError
 
         try:
             played = play_log(path, cfg, interface=args.interface, channel=args.channel)

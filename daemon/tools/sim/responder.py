@@ -42,17 +42,13 @@ from daemon.cliargs import MAX_DURATION_S
 from daemon.config.loader import ConfigError
 from daemon.exitcodes import ExitCode
 from daemon.tools.sim.routes import RouteFollower, ScriptedJoystick, spiral_route, viviani_route
-from drivers.can.bus import (
-    AsyncFrameSource,
-    BusConfig,
-    BusError,
-    BusErrorKind,
-    BusOpenError,
-    FrameSender,
-    monotonic_us,
-    open_bus,
-)
+from drivers.can.bus import open_bus
+from drivers.can.busconfig import BusConfig
+from drivers.can.buserror import BusError, BusErrorKind, BusOpenError
 from drivers.can.codec import Codec
+from drivers.can.sender import FrameSender
+from drivers.can.source import AsyncFrameSource
+from drivers.can.stamps import monotonic_us
 from drivers.whill_sim.model import WhillModel, WhillParams
 from drivers.whill_sim.node import COMMAND_MESSAGE, SafeStateEvent, WhillNode
 from drivers.whill_sim.stick import NEUTRAL, JoystickSample, JoystickSource, PoseLike
