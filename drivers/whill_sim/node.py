@@ -1,78 +1,43 @@
-"""The simulated WHILL on the CAN bus: the pure model behind config/whill.dbc's framing.
+"""The simulated WHILL's motor controller and joystick module on the CAN bus: ``WhillNode``.
 
-``WhillNode`` is what the chair's motor controller and joystick module do on the bus, without
-any I/O or clock of its own (time comes in as integer microseconds):
+The node puts config/whill.dbc's framing around the plant (``drivers.whill_sim.model``), with
+no I/O or clock of its own (time comes in as integer microseconds). It guarantees:
 
-- ``on_frame`` checks every received frame with a ``Receiver`` that takes ``WheelCommand`` only
-  (DLC, CRC-8, alive counter, ranges: ``drivers.can.codec``). A valid command goes to
-  ``WhillModel.on_command``; a rejected frame on WheelCommand's identifier goes to
-  ``WhillModel.on_invalid_command``, which only counts it: it does not refresh the command
-  timeout, so a run of bad frames is silence and the chair brakes on its own after
-  ``command_timeout_s``, while one bad frame among good ones at 100 Hz does nothing. Frames of
-  any other identifier are ignored (counted).
-- ``poll(t_us)`` returns the frames due at ``t_us`` on a fixed grid from ``t0_us``: Joystick,
-  WheelEncoders, WheelSpeeds, ImuGyro and ImuAccel every 10 ms, ChairStatus every 100 ms (the
-  DBC's ``GenMsgCycleTime``), each at its offset within its period (``WhillNodeParams``; by
-  default all at offset 0, one burst). The five sensor frames of one burst carry one
-  ``WhillModel.sensors`` reading. A late poll sends each overdue message once, with the values
-  at the poll's time, and counts the grid points it skipped (``NodeStats.missed_slots``): the
-  schedule never drifts and never bursts to catch up. ``next_due_us`` is the next grid point,
-  so a simulator can step from event to event.
-- Values are clamped into their signal's DBC [min|max] before encoding, since the codec refuses
-  (and a receiver rejects) anything outside. Of the model's readings only the wheel speeds can
-  exceed their range (up to 32 rad/s plus up to 1 rad/s of noise against +-32.767 rad/s); the
-  stick is clamped to [-1, 1] as well, whatever the ``JoystickSource`` returns. Each clamp is
-  counted (``NodeStats.values_clamped``). A non-finite value cannot be clamped: that frame is
-  not sent, and counted (``NodeStats.frames_unencodable``).
-- The Joystick frame carries the redundant channels as the codec quantises them:
-  ``ForwardInv`` is exactly the negated raw ``Forward``, ``SideInv`` the negated ``Side``.
-
-Frame-level fault injection: ``node.tamper.set(message, kind, active, frames=None)`` switches one
-``FrameFault`` on or off for one message the node sends; ``FrameFault``'s values are the
-``RejectReason`` values the daemon's receiver counts for it (plus ``dropout``):
-
-===================  ==========================================================================
-``dropout``          the message is not sent; its counter does not advance (the module is
-                     silent), so when the fault ends the frames continue with a step of 1
-``bad-crc``          the Crc byte is inverted (corruption on the wire: the counter advanced)
-``repeated-counter`` the frame repeats the previous frame's counter (a stuck sender)
-``wrong-sequence``   the counter jumps by ``WRONG_SEQUENCE_STEP`` (8) instead of 1; a receiver
-                     takes the frame after a wrong sequence as its new reference but rejects
-                     it until the sequence is confirmed (``drivers.can.e2e``'s sync counter), so
-                     every frame is rejected
-``wrong-dlc``        the frame is cut to ``WRONG_DLC_BYTES`` (7) bytes
-``out-of-range``     one signal carries a raw value outside its DBC range, with a good Crc and
-                     counter, so only the range check can catch it
-``channel-mismatch`` every ``XInv`` signal is off from ``-X`` by ``CHANNEL_MISMATCH_RAW`` (10)
-                     counts (Joystick only), again with a good Crc and counter
-===================  ==========================================================================
-
-Kinds combine; where two set the counter, ``repeated-counter`` wins. ``reboot(t_us)`` restarts
-the motor controller: the model's reboot (SafeState until re-armed, encoder counters at zero),
-every transmit counter back to 0 and the receiver's counter reference forgotten, optionally
-after ``silence_us`` without any frame in or out (the boot time).
-
-The node also records each entry into SafeState (``events``): for the command timeout the
-exact grid time it fired and the last valid command before it, and for every event the time
-the chair then came to a standstill (``WhillModel.truth().standstill_since_us``).
+- ``on_frame`` checks every received frame with a ``Receiver`` that takes ``WheelCommand``
+  only; a valid command goes to ``WhillModel.on_command``, a rejected one on its identifier to
+  ``on_invalid_command`` (counted, no refresh of the command timeout: a run of bad frames is
+  silence, and the chair brakes on its own); other identifiers are ignored (counted).
+- ``poll(t_us)`` returns the frames due on a fixed grid from ``t0_us`` (the DBC's cycle times,
+  each message at its offset of ``WhillNodeParams``); the five sensor frames of one burst carry
+  one ``WhillModel.sensors`` reading. A late poll sends each overdue message once and counts
+  the grid points it skipped (``NodeStats.missed_slots``): the schedule never drifts and never
+  bursts to catch up. ``next_due_us`` is the next grid point.
+- Values are clamped into their signal's DBC [min|max] before encoding (counted), so the codec
+  never refuses them; a non-finite value sends no frame (counted). The Joystick's redundant
+  channels carry exactly the negated quantised ``Forward``/``Side``.
+- ``tamper`` (``drivers.whill_sim.tamper``) injects frame faults; ``reboot(t_us)`` restarts the
+  controller (SafeState until re-armed, every counter back to 0, the command receiver's
+  reference forgotten, optionally ``silence_us`` of boot time without any frame).
+- ``events`` records each entry into SafeState, the time the chair then stood still, and for a
+  command timeout the exact grid time it fired and the last valid command before it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from daemon.core.frames import Decoded, Rejected, RejectReason
 from daemon.core.params import param, spec_of
 from drivers.can.codec import Codec
-from drivers.can.e2e import COUNTER_MODULO, PAYLOAD_CRC_BYTES, frame_crc
+from drivers.can.e2e import COUNTER_MODULO
 from drivers.can.layout import SignalSpec
 from drivers.can.receiver import Receiver, ReceiverStats
 from drivers.whill_sim.model import ChairTruth, ErrorCode, SensorReadings, WhillModel
 from drivers.whill_sim.stick import BUTTON_ASSIST_TOGGLE, BUTTON_PROFILE_STEP, JoystickSource
+from drivers.whill_sim.tamper import WRONG_SEQUENCE_STEP, FrameFault, FrameTamper, mismatched
 
 COMMAND_MESSAGE = "WheelCommand"
 JOYSTICK_MESSAGE = "Joystick"
@@ -81,31 +46,7 @@ SENSOR_MESSAGES = ("WheelEncoders", "WheelSpeeds", "ImuGyro", "ImuAccel")
 SENT_MESSAGES = (JOYSTICK_MESSAGE, *SENSOR_MESSAGES, STATUS_MESSAGE)
 """What the chair sends, in the order frames due together are returned."""
 
-WRONG_SEQUENCE_STEP = 8
-"""Counter step of a ``wrong-sequence`` frame: rejected by any receiver whose max_gap is below
-8 (the DBC's default is 3)."""
-WRONG_DLC_BYTES = 7
-CHANNEL_MISMATCH_RAW = 10
-"""How far ``XInv`` is off ``-X`` under ``channel-mismatch``: 0.1 of full stick, far beyond
-the one count the receiver tolerates."""
 _BUTTON_BITS = BUTTON_ASSIST_TOGGLE | BUTTON_PROFILE_STEP
-
-
-class FrameFault(enum.StrEnum):
-    """A frame-level fault of one sent message; values match ``RejectReason``'s."""
-
-    DROPOUT = "dropout"
-    BAD_CRC = "bad-crc"
-    REPEATED_COUNTER = "repeated-counter"
-    WRONG_SEQUENCE = "wrong-sequence"
-    WRONG_DLC = "wrong-dlc"
-    OUT_OF_RANGE = "out-of-range"
-    CHANNEL_MISMATCH = "channel-mismatch"
-
-    @property
-    def reject_reason(self) -> RejectReason | None:
-        """What a receiver counts for a tampered frame (None: a dropout sends nothing)."""
-        return None if self is FrameFault.DROPOUT else RejectReason(self.value)
 
 
 @dataclass(frozen=True, slots=True)
@@ -193,101 +134,6 @@ class SafeStateEvent:
         return None if self.standstill_us is None else self.standstill_us - self.entered_us
 
 
-class FrameTamper:
-    """Switchable frame faults per sent message (see the module docstring for each kind).
-
-    ``set(message, kind, True)`` holds a fault until ``set(message, kind, False)`` or
-    ``clear``; ``frames=n`` applies it to the next n frames (slots, for a dropout) only.
-    """
-
-    def __init__(self, codec: Codec, messages: Iterable[str] = SENT_MESSAGES) -> None:
-        self._messages = tuple(messages)
-        self._has_pairs = {m: bool(codec.layouts[m].inverted_pairs) for m in self._messages}
-        self._out_of_range = {m: _out_of_range_plan(codec, m) for m in self._messages}
-        # Remaining frames per active kind; None: until switched off.
-        self._active: dict[str, dict[FrameFault, int | None]] = {m: {} for m in self._messages}
-
-    def set(
-        self,
-        message: str,
-        kind: FrameFault | str,
-        active: bool = True,
-        *,
-        frames: int | None = None,
-    ) -> None:
-        """Switch ``kind`` on or off for ``message``. ValueError for an unknown message or
-        kind, a kind the message cannot carry, or ``frames`` below 1."""
-        fault = FrameFault(kind)
-        if message not in self._active:
-            raise ValueError(f"{message!r} is not sent by the chair (one of {self._messages})")
-        if not active:
-            self._active[message].pop(fault, None)
-            return
-        if fault is FrameFault.CHANNEL_MISMATCH and not self._has_pairs[message]:
-            raise ValueError(f"{message} has no redundant channels to mismatch")
-        if fault is FrameFault.OUT_OF_RANGE and self._out_of_range[message] is None:
-            raise ValueError(f"{message} has no signal with room outside its range")
-        if frames is not None and (isinstance(frames, bool) or frames < 1):
-            raise ValueError(f"frames must be a positive count, got {frames!r}")
-        self._active[message][fault] = frames
-
-    def clear(self, message: str | None = None) -> None:
-        """Switch every fault off, of one message or of all."""
-        for name, kinds in self._active.items():
-            if message is None or name == message:
-                kinds.clear()
-
-    def active(self, message: str) -> frozenset[FrameFault]:
-        return frozenset(self._active.get(message, {}))
-
-    def any_active(self) -> bool:
-        return any(self._active.values())
-
-    def consume(self, message: str) -> frozenset[FrameFault]:
-        """The faults for ``message``'s next frame; counts down the limited ones."""
-        kinds = self._active[message]
-        if not kinds:
-            return frozenset()
-        now = frozenset(kinds)
-        for fault, remaining in list(kinds.items()):
-            if remaining is not None:
-                if remaining <= 1:
-                    del kinds[fault]
-                else:
-                    kinds[fault] = remaining - 1
-        return now
-
-    def out_of_range_plan(self, message: str) -> tuple[SignalSpec, int] | None:
-        return self._out_of_range[message]
-
-
-def _out_of_range_plan(codec: Codec, message: str) -> tuple[SignalSpec, int] | None:
-    """The first payload signal with a raw value its bits can hold but its range refuses."""
-    layout = codec.layouts[message]
-    for name in layout.payload:
-        spec = layout.signal(name)
-        if not spec.little_endian:
-            continue
-        if spec.signed:
-            type_lo, type_hi = -(1 << (spec.length - 1)), (1 << (spec.length - 1)) - 1
-        else:
-            type_lo, type_hi = 0, (1 << spec.length) - 1
-        if spec.raw_max < type_hi:
-            return spec, type_hi
-        if spec.raw_min > type_lo:
-            return spec, type_lo
-    return None
-
-
-def _write_raw(body: bytearray, spec: SignalSpec, raw: int) -> None:
-    """Put ``raw`` into a little-endian signal's bits (two's complement for signed ones)."""
-    mask = (1 << spec.length) - 1
-    word = int.from_bytes(body, "little")
-    word &= ~(mask << spec.start)
-    word |= (raw & mask) << spec.start
-    body[:] = word.to_bytes(len(body), "little")
-
-
 @dataclass(slots=True)
 class _Slot:
     name: str
@@ -356,7 +202,7 @@ class WhillNode:
         self._joystick_pairs = tuple(
             (p.name, q.name) for p, q in self._codec.layouts[JOYSTICK_MESSAGE].inverted_pairs
         )
-        self.tamper = FrameTamper(self._codec)
+        self.tamper = FrameTamper(self._codec, SENT_MESSAGES)
         self.stats = NodeStats()
         self._t0_us = t0_us
         self._now_us = t0_us
@@ -586,7 +432,7 @@ class WhillNode:
             self.stats.frames_dropped[name] += 1
             return None
         if FrameFault.CHANNEL_MISMATCH in faults:
-            values = self._mismatched(name, values)
+            values = mismatched(values, self._specs[name], self._codec.layouts[name].inverted_pairs)
         last = self._last_counter[name]
         counter = self._next_counter[name]
         if FrameFault.REPEATED_COUNTER in faults and last is not None:
@@ -602,40 +448,10 @@ class WhillNode:
         self._last_counter[name] = counter
         self._next_counter[name] = (counter + 1) % COUNTER_MODULO
         if faults:
-            data = self._corrupted(name, arbitration_id, data, faults)
+            data = self.tamper.corrupt(name, arbitration_id, data, faults)
             self.stats.frames_tampered[name] += 1
         self.stats.frames_sent[name] += 1
         return arbitration_id, data
-
-    def _mismatched(self, name: str, values: dict[str, float]) -> dict[str, float]:
-        out = dict(values)
-        specs = self._specs[name]
-        for primary, inverted in ((p.name, q.name) for p, q in self._pairs(name)):
-            inv_spec = specs[inverted]
-            expected = -int(specs[primary].to_raw(values[primary]))
-            raw = expected + CHANNEL_MISMATCH_RAW
-            if raw > inv_spec.raw_max:
-                raw = expected - CHANNEL_MISMATCH_RAW
-            out[inverted] = inv_spec.to_physical(raw)
-        return out
-
-    def _pairs(self, name: str) -> tuple[tuple[SignalSpec, SignalSpec], ...]:
-        return self._codec.layouts[name].inverted_pairs
-
-    def _corrupted(
-        self, name: str, arbitration_id: int, data: bytes, faults: frozenset[FrameFault]
-    ) -> bytes:
-        body = bytearray(data)
-        if FrameFault.OUT_OF_RANGE in faults:
-            plan = self.tamper.out_of_range_plan(name)
-            if plan is not None:
-                _write_raw(body, plan[0], plan[1])
-                body[PAYLOAD_CRC_BYTES] = frame_crc(arbitration_id, body[:PAYLOAD_CRC_BYTES])
-        if FrameFault.BAD_CRC in faults:
-            body[PAYLOAD_CRC_BYTES] ^= 0xFF
-        if FrameFault.WRONG_DLC in faults:
-            del body[WRONG_DLC_BYTES:]
-        return bytes(body)
 
     # -------------------------------------------------------------------- observing
 
@@ -681,14 +497,11 @@ class WhillNode:
 
 
 __all__ = [
-    "CHANNEL_MISMATCH_RAW",
     "COMMAND_MESSAGE",
+    "JOYSTICK_MESSAGE",
     "SENSOR_MESSAGES",
     "SENT_MESSAGES",
-    "WRONG_DLC_BYTES",
-    "WRONG_SEQUENCE_STEP",
-    "FrameFault",
-    "FrameTamper",
+    "STATUS_MESSAGE",
     "NodeStats",
     "SafeStateEvent",
     "WhillNode",

@@ -27,13 +27,9 @@ from drivers.can.codec import Codec
 from drivers.can.receiver import Receiver
 from drivers.can.transmitter import Transmitter
 from drivers.whill_sim.model import ErrorCode, WhillModel, WhillParams
-from drivers.whill_sim.node import (
-    SENT_MESSAGES,
-    FrameFault,
-    WhillNode,
-    WhillNodeParams,
-)
+from drivers.whill_sim.node import SENT_MESSAGES, WhillNode, WhillNodeParams
 from drivers.whill_sim.stick import NEUTRAL, JoystickSample, PoseLike
+from drivers.whill_sim.tamper import FrameFault
 
 CODEC = Codec.from_dbc()
 CHAIR_MESSAGES = CODEC.names(sender="Chair")

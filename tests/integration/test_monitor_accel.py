@@ -25,7 +25,7 @@ from daemon.tools.sim.routes import ScriptedJoystick
 from daemon.tools.sim.simulation import Simulation
 from drivers.can.codec import Codec
 from drivers.whill_sim.model import ImuFault
-from drivers.whill_sim.node import FrameFault
+from drivers.whill_sim.tamper import FrameFault
 
 STRAIGHT = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (1.5, 1.0, 0.0), (14.0, 1.0, 0.0), (14.1, 0, 0))
 Hook = Callable[[Simulation, int], None]

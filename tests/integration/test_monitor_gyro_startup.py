@@ -16,7 +16,7 @@ from daemon.config.settings import load_config
 from daemon.core.faults import Fault
 from daemon.tools.sim.simulation import Simulation, route_simulation
 from drivers.can.codec import Codec
-from drivers.whill_sim.node import FrameFault
+from drivers.whill_sim.tamper import FrameFault
 
 CODEC = Codec.from_dbc()
 

@@ -34,7 +34,7 @@ from daemon.tools.evaluate import run as evaluate
 from daemon.tools.sim.routes import ScriptedJoystick
 from daemon.tools.sim.simulation import Simulation
 from drivers.whill_sim.model import MotorFault, Wheel, WhillParams
-from drivers.whill_sim.node import FrameFault
+from drivers.whill_sim.tamper import FrameFault
 
 STALL_S = 6.0
 # Full stick forward from 1.5 s: top speed (about 1.5 m/s) well before the stall.

@@ -474,7 +474,8 @@ def responder_with_dropout(argv: Sequence[str]) -> int:
     from drivers.can.bus import open_bus
     from drivers.can.codec import Codec
     from drivers.whill_sim.model import WhillModel, WhillParams
-    from drivers.whill_sim.node import COMMAND_MESSAGE, JOYSTICK_MESSAGE, FrameFault, WhillNode
+    from drivers.whill_sim.node import COMMAND_MESSAGE, JOYSTICK_MESSAGE, WhillNode
+    from drivers.whill_sim.tamper import FrameFault
 
     p = argparse.ArgumentParser(prog="hil_guest.py responder-with-dropout")
     p.add_argument("silent_from_s", type=float)

@@ -21,7 +21,7 @@ import numpy as np
 
 from daemon.cliargs import MAX_DURATION_S
 from drivers.whill_sim.model import ImuFault, MotorFault, Wheel
-from drivers.whill_sim.node import FrameFault
+from drivers.whill_sim.tamper import FrameFault
 
 if TYPE_CHECKING:
     from daemon.tools.sim.simulation import Simulation
