@@ -1,43 +1,23 @@
-"""A pure physical model of a WHILL Model C's motor controller, drive train and IMU.
+"""The simulated WHILL Model C's plant: motor controller, drive train and IMU; pure, deterministic.
 
-It works on physical values and integer-microsecond timestamps; the CAN framing (codec, E2E)
-is layered on top by the simulator and calls ``on_command`` / ``on_invalid_command`` for each
-received ``WheelCommand`` and ``sensors`` / ``status`` for each frame it sends.
+``WhillModel`` takes physical commands (``on_command``, ``on_invalid_command``) and gives the
+readings the chair's frames carry (``sensors``, ``status``) and the ground truth (``truth``),
+with time passed in as integer microseconds and no I/O; the CAN framing is the node's
+(``drivers.whill_sim.node``). It guarantees:
 
-Physics, advanced on a fixed internal substep (``substep_us``) so that results do not depend
-on how often the caller steps:
+- Physics on a fixed internal substep (``substep_us``), so results do not depend on how often
+  the caller steps: each wheel a first-order lag with a torque limit, the paper's unicycle
+  (Eq:Kinematicofvehicle) on the wheels' rim speeds, an inclined ground that makes the chair
+  veer, and an IMU with bias, noise, clipping and injectable faults; noise only from the
+  ``rng`` given (seed 0 by default), so a seed reproduces a run.
+- The motor controller's own safety: no valid command for ``command_timeout_s`` brakes to a
+  stop and holds in SafeState; it re-arms only after an ``Enable = 0`` zero command, an
+  unbroken run of zero commands and a standstill; ``Enable = 0`` always brakes both wheels
+  together, never freewheels; the model starts in SafeState, as after power-up.
+- Nothing raises on non-finite input: a non-finite command counts as invalid, non-finite
+  fault-hook arguments are ignored.
 
-- Motors: each wheel's angular speed follows its commanded speed as a first-order lag
-  (``motor_tau_s``), its angular acceleration clamped to ``max_wheel_accel_radps2`` (the
-  torque limit). Commands beyond ``max_wheel_speed_radps`` are scaled down together, which
-  keeps the commanded path curvature.
-- Chair: the paper's unicycle (Eq:Kinematicofvehicle) driven by the wheels' rim speeds,
-  u_v = (v_r + v_l) / 2, u_omega = (v_r - v_l) / l, each rim speed being the wheel's angular
-  speed times its true rolling radius (nominal radius times ``*_radius_scale``) times
-  (1 - slip). Each substep integrates the exact arc for the substep's mean wheel speeds.
-- Ground: an inclined plane (``ground_slope_rad`` falling towards the world azimuth
-  ``ground_downhill_azimuth_rad``); positions are measured in that plane. The cross-slope
-  component makes the chair veer: the gravity force on the casters yaws the chair's front
-  downhill, modelled as a yaw-rate disturbance
-  omega_d = ``slope_veer_gain_per_m`` * sin(slope) * sin(azimuth - psi) * |u_v|,
-  i.e. a curvature proportional to sin(slope) times the lateral share of the fall line,
-  independent of the direction of travel and zero at standstill (braked wheels hold). The
-  along-track component is assumed absorbed by the speed loop (no speed loss uphill).
-- IMU at the axle midpoint, axes x forward, y left, z up: gyro = yaw rate about the plane
-  normal + bias + noise; accelerometer = specific force (dv/dt along x, the centripetal
-  u_v * u_omega along y, gravity tilted by the slope: +g on z when level).
-
-Safety, as the real motor controller's own firmware must behave:
-
-- No valid ``WheelCommand`` for ``command_timeout_s`` (100 ms): brake to a stop at
-  ``brake_decel_mps2`` and hold, reporting ``SafeState = 1``. While in SafeState nonzero
-  commands are ignored; it re-arms only after a valid command with ``Enable = 0`` and zero
-  speeds followed by an unbroken run of zero-speed commands (``rearm_zero_commands`` in all,
-  no gap reaching the timeout) and only once the wheels stand still.
-- ``Enable = 0`` always means brake and hold, never freewheel: both wheels decelerate
-  together (the faster one at ``brake_decel_mps2`` at the rim, the other proportionally, so
-  the chair does not swerve while stopping) and are then held at zero.
-- The model starts in SafeState (as after power-up) and needs the same handshake to arm.
+The full specification (equations, ground and IMU model, re-arming) is docs/simulated-chair.md.
 """
 
 from __future__ import annotations
@@ -327,6 +307,18 @@ def check_params(params: WhillParams) -> list[str]:
         elif (spec.lo is not None and value < spec.lo) or (spec.hi is not None and value > spec.hi):
             problems.append(f"{field.name}: {value!r} outside [{spec.lo}, {spec.hi}]")
     return problems
+
+
+def _declared_int_range(name: str) -> tuple[int, int]:
+    """The [lo, hi] a ``WhillParams`` integer field is declared with (``param``)."""
+    field = next(f for f in dataclasses.fields(WhillParams) if f.name == name)
+    spec = spec_of(field)
+    if spec is None or spec.lo is None or spec.hi is None:
+        raise TypeError(f"WhillParams.{name} declares no range")
+    return int(spec.lo), int(spec.hi)
+
+
+_SPEED_MODE_LO, _SPEED_MODE_HI = _declared_int_range("speed_mode")
 
 
 def _rotation_sensor_from_body(roll_rad: float, pitch_rad: float) -> NDArray[np.float64]:
@@ -790,7 +782,7 @@ class WhillModel:
 
     def set_speed_mode(self, speed_mode: int, t_us: int) -> None:
         self.step(t_us)
-        self._speed_mode = max(0, min(5, int(speed_mode)))
+        self._speed_mode = max(_SPEED_MODE_LO, min(_SPEED_MODE_HI, int(speed_mode)))
 
     def reboot(self, t_us: int) -> None:
         """The motor controller restarts: brake and hold in SafeState until re-armed.

@@ -193,7 +193,15 @@ class WhillNode:
             if offset_us >= period_us:
                 raise ValueError(f"{name}: offset {offset_us} us is not within its period")
             base_us = t0_us + offset_us
-            self._slots.append(_Slot(name, layout.arbitration_id, period_us, base_us, base_us))
+            self._slots.append(
+                _Slot(
+                    name=name,
+                    arbitration_id=layout.arbitration_id,
+                    period_us=period_us,
+                    next_us=base_us,
+                    base_us=base_us,
+                )
+            )
         layouts = self._codec.layouts
         self._specs: dict[str, dict[str, SignalSpec]] = {
             name: {s: layouts[name].signal(s) for s in layouts[name].payload}
@@ -463,14 +471,14 @@ class WhillNode:
         now_us = max(t_us, truth.t_us)
         events = self._events
         if truth.reboots != self._seen_reboots:
-            events.append(SafeStateEvent(truth.safe_reason, now_us))
+            events.append(SafeStateEvent(reason=truth.safe_reason, entered_us=now_us))
         elif truth.safe_state and not self._was_safe:
             if truth.safe_reason is ErrorCode.COMMAND_TIMEOUT and truth.timeouts != (
                 self._seen_timeouts
             ):
                 events.append(self._timeout_event(truth))
             else:
-                events.append(SafeStateEvent(truth.safe_reason, now_us))
+                events.append(SafeStateEvent(reason=truth.safe_reason, entered_us=now_us))
         if events:
             last = events[-1]
             if last.standstill_us is None and truth.standstill_since_us is not None:
@@ -488,12 +496,14 @@ class WhillNode:
         valid command: exact, whenever the node happens to look."""
         last_us = self._last_command_us
         if last_us is None:
-            return SafeStateEvent(ErrorCode.COMMAND_TIMEOUT, truth.t_us)
+            return SafeStateEvent(reason=ErrorCode.COMMAND_TIMEOUT, entered_us=truth.t_us)
         p = self._model.params
         target_us = last_us + round(p.command_timeout_s * 1e6)
         dt_us = p.substep_us
         fired_us = truth.t_us - max(0, truth.t_us - target_us) // dt_us * dt_us
-        return SafeStateEvent(ErrorCode.COMMAND_TIMEOUT, fired_us, last_command_us=last_us)
+        return SafeStateEvent(
+            reason=ErrorCode.COMMAND_TIMEOUT, entered_us=fired_us, last_command_us=last_us
+        )
 
 
 __all__ = [

@@ -45,7 +45,7 @@ class JoystickSample:
     buttons: int = 0
 
 
-NEUTRAL = JoystickSample(0.0, 0.0, 0)
+NEUTRAL = JoystickSample(forward=0.0, side=0.0, buttons=0)
 
 
 class JoystickSource(Protocol):

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from daemon.core.command import Command
 from daemon.core.params import spec_of
+from daemon.core.units import GRAVITY_MPS2, wrap_angle_rad
 from daemon.core.vehicle import Vehicle, wheel_speeds_radps
 from daemon.tools.sim.routes import (
     RouteFollower,
@@ -31,14 +32,12 @@ from daemon.tools.sim.routes import (
     viviani_route,
 )
 from drivers.whill_sim.model import (
-    GRAVITY_MPS2,
     ErrorCode,
     ImuFault,
     MotorFault,
     Wheel,
     WhillModel,
     WhillParams,
-    wrap_angle_rad,
 )
 from drivers.whill_sim.stick import NEUTRAL, JoystickSample
 
