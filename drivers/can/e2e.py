@@ -27,6 +27,8 @@ COUNTER_MODULO = 1 << COUNTER_BITS
 COUNTER_MASK = COUNTER_MODULO - 1
 """A counter's largest value, and the mask that takes it out of its byte."""
 DEFAULT_MAX_GAP = 3
+MAX_GAP = COUNTER_MODULO - 1
+"""A step of 16 would read as 0, so at most 15 frames can be told apart from a repeat."""
 DEFAULT_SYNC_STEPS = 1
 """One confirming step is the least that stops every second frame of a jumping counter: with it
 a lost burst beyond max_gap costs the receiver two good frames (the wrong sequence and the new
@@ -129,11 +131,11 @@ _SYNC = CounterCheck(status=CounterStatus.SYNC)
 
 
 def validate_max_gap(max_gap: int) -> int:
-    """A step of 16 would read as 0, so at most 15 frames can be told apart from a repeat."""
+    """``max_gap`` if it is an int in [1, MAX_GAP]; TypeError or ValueError else."""
     if isinstance(max_gap, bool) or not isinstance(max_gap, int):
         raise TypeError(f"max_gap must be an int, got {max_gap!r}")
-    if not 1 <= max_gap <= COUNTER_MODULO - 1:
-        raise ValueError(f"max_gap must be within [1, {COUNTER_MODULO - 1}], got {max_gap}")
+    if not 1 <= max_gap <= MAX_GAP:
+        raise ValueError(f"max_gap must be within [1, {MAX_GAP}], got {max_gap}")
     return max_gap
 
 
@@ -259,6 +261,7 @@ __all__ = [
     "CRC_START_BIT",
     "DEFAULT_MAX_GAP",
     "DEFAULT_SYNC_STEPS",
+    "MAX_GAP",
     "MAX_STANDARD_ID",
     "MAX_SYNC_STEPS",
     "PAYLOAD_CRC_BYTES",

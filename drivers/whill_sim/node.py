@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from daemon.core.frames import Decoded, Rejected, RejectReason
 from daemon.core.params import param, spec_of
 from drivers.can.codec import Codec
-from drivers.can.e2e import COUNTER_MODULO
+from drivers.can.e2e import COUNTER_MODULO, DEFAULT_MAX_GAP, MAX_GAP
 from drivers.can.layout import SignalSpec
 from drivers.can.receiver import Receiver, ReceiverStats
 from drivers.whill_sim.model import ChairTruth, ErrorCode, SensorReadings, WhillModel
@@ -64,9 +64,9 @@ class WhillNodeParams:
         0, unit="us", lo=0, hi=99_999, doc="offset of ChairStatus within its 100 ms period"
     )
     command_max_gap: int = param(
-        3,
+        DEFAULT_MAX_GAP,
         lo=1,
-        hi=15,
+        hi=MAX_GAP,
         doc="largest WheelCommand counter step the chair accepts (step-1 frames lost)",
     )
 
