@@ -1,68 +1,18 @@
 """Chair state estimate: linear velocity v_v, heading psi and yaw rate psi' from encoders and gyro.
 
-The controller needs v_v (its rolling rate, Eq:Thedeltafunction, uses v_v(t-1): the service hands
-the controller the estimate of the previous tick) and psi (the heading difference of
-Eq:FinalformulaguessSc, heading hold in controller-notes.md choice 1). The vehicle model is the
-paper's unicycle (Eq:Kinematicofvehicle) with the wheel matrix read in rim speeds:
+The controller needs v_v (its rolling rate, Eq:Thedeltafunction, uses v_v(t-1)) and psi (the
+heading difference of Eq:FinalformulaguessSc, heading hold in controller-notes.md choice 1). The
+vehicle model is the paper's unicycle (Eq:Kinematicofvehicle) read in rim speeds:
 v_v = (v_r + v_l) / 2, psi'_odo = (v_r - v_l) / l, v_i = R_i * theta_i'.
 
-This module is pure: no I/O, no clock. Every sample carries its own receive timestamp ``t_us``
-(integer microseconds) and every update returns a new state plus a status saying what was done
-with the sample; nothing raises on non-finite or out-of-range data.
-
-Encoders (``on_encoders``)
-    The bus carries each wheel's absolute angle modulo 2 pi. Consecutive angles are differenced and
-    the difference wrapped into (-pi, pi]; that is unambiguous only while the true increment stays
-    below pi, i.e. while ``max_wheel_speed_radps * dt < pi``. So a sample further than
-    ``encoder_gap_limit_us`` (at most 0.9 pi / max_wheel_speed) from the last accepted one is not
-    integrated but taken as a new reference (status GAP). An increment implying a wheel speed
-    above ``max_wheel_speed_radps`` (about twice the chair's top speed, which no wheel can reach)
-    is rejected (IMPLAUSIBLE_JUMP), the reference is kept, and the implied speed is reported for the
-    service's latching fault; a persistent offset therefore ends in a GAP re-reference once the
-    gap limit has passed. Samples are ordered by timestamp only: an older one is OUT_OF_ORDER, an
-    equal one is a DUPLICATE. Repeated *angles* are not duplicates: a chair at standstill
-    legitimately sends the same angles frame after frame.
-
-    ``WheelSpeeds`` frames are deliberately not an input. They are the motor controller's own
-    estimate (unknown filter and latency); mixing them in would make the angle path and the
-    reported speeds one measurement instead of two. Kept independent, they stay available to the
-    service as a cross-check on this estimate.
-
-Velocity (first-order low-pass, backward Euler at each frame's own dt)
-    Per wheel, ``w += (dtheta - w * dt) / (tau + dt)`` with tau = ``velocity_filter_tau_s``: the
-    exact discretisation of ``tau w' + w = theta'`` for an irregular sample interval. Lag: tau plus
-    half a frame (the finite difference), 55 ms with the defaults (50 ms, 10 ms frames). Because
-    the update is driven by angle increments, errors in the angle or in the timestamps telescope
-    instead of accumulating: if the angles are sampled on a regular clock but received with
-    timestamp jitter |j| <= J, the speed error stays within 2 J |w| / tau (8 % of the speed for
-    J = 2 ms); angle quantisation q gives at most q / tau (0.002 rad/s per wheel, 0.27 mm/s).
-    Body speed and odometry yaw rate are formed from the filtered wheel speeds, so they share the
-    lag; the odometry heading integrates the raw increments (no filter lag in psi).
-
-Heading (complementary filter) and gyro bias
-    Neither sensor measures psi itself, only its rate, so fusion is about which rate to believe at
-    which time scale. The gyro sees what the wheels cannot (wheel slip, caster drag, the veer on a
-    cross-slope that heading hold exists to correct) but carries a bias; odometry has no bias but is
-    blind to slip and scales with the track-width error. The filter integrates the bias-corrected
-    gyro (trapezoid rule at each frame's own dt) and pulls psi toward the odometry heading with a
-    crossover time constant ``heading_crossover_s`` (psi' = (g - b) + (psi_odo - psi) / tau_c): a
-    residual bias b then costs at most tau_c * b of heading instead of growing without bound, and
-    odometry errors shorter than tau_c are rejected. A Kalman filter would replace that one
-    interpretable constant by noise models for slip, scrub and bias random walk that are not known
-    for this chair and vary with the floor; and letting it observe the bias while moving would let
-    slip leak into the bias. Instead the bias is observed where it is unambiguous: at standstill
-    (both filtered wheel speeds below ``standstill_wheel_radps`` for ``standstill_hold_s``), as a
-    running mean at first and then a slow low-pass (``gyro_bias_tau_s``). While both wheels are
-    still the heading follows odometry (a zero-angular-rate update), so a not yet converged bias
-    cannot turn the heading of a chair that stands still. The bias is frozen while moving.
-
-Degraded (odometry-only) mode
-    The service decides when the gyro is not to be trusted (stale, stuck, saturated, disagreeing)
-    and passes that decision as ``use_gyro`` to both ``on_gyro`` and ``estimate``. With
-    ``use_gyro=False`` a gyro frame still refreshes the gyro's age and filtered rate (so the service
-    can see it recover) but the heading is advanced by the odometry increment instead, and the bias
-    is not learnt. The reported heading always adds the odometry increment since the last gyro
-    frame, so it never freezes while the gyro is silent and has no step when the mode switches.
+Guarantees: pure (no I/O, no clock); every sample carries its own receive timestamp ``t_us``
+(integer microseconds) and every update returns a new state plus a :class:`SampleStatus` saying
+what was done with it; nothing raises on non-finite or out-of-range data, and every float of an
+:class:`Estimate` is finite. ``on_encoders`` differences the wheel angles (a gap re-references,
+an implausible jump is rejected), low-passes the wheel speeds; ``on_gyro`` fuses the gyro with
+odometry in a complementary filter and learns its bias at standstill only; ``estimate`` reports
+the state at a given time. ``use_gyro=False`` is the service's degraded, odometry-only mode.
+The filters, their error bounds and the reasons for them are specified in docs/estimator.md.
 """
 
 from __future__ import annotations
@@ -73,7 +23,7 @@ from dataclasses import dataclass
 
 from daemon.core.params import param
 from daemon.core.units import wrap_angle_rad
-from daemon.core.vehicle import Vehicle
+from daemon.core.vehicle import Vehicle, geometry_usable
 
 _US_PER_S = 1_000_000
 # A wrapped angle off the bus lies in [-pi, pi]; allow a few counts of the 0.0001 rad resolution
@@ -312,13 +262,8 @@ def _is_bus_angle(angle_rad: float) -> bool:
     return math.isfinite(angle_rad) and abs(angle_rad) <= math.pi + _ANGLE_SLACK_RAD
 
 
-def _geometry_ok(vehicle: Vehicle) -> bool:
-    values = (vehicle.track_m, vehicle.left_radius_m, vehicle.right_radius_m)
-    return all(math.isfinite(v) and v > 0.0 for v in values)
-
-
 def _low_pass_increment(filtered: float, increment: float, dt_s: float, tau_s: float) -> float:
-    """Backward-Euler step of tau x' + x = increment / dt (see the module docstring)."""
+    """Backward-Euler step of tau x' + x = increment / dt (see docs/estimator.md)."""
     return filtered + (increment - filtered * dt_s) / (tau_s + dt_s)
 
 
@@ -335,31 +280,31 @@ def _rereference(
     reported_yaw_rad = _bridged_yaw_rad(gyro, enc.yaw_rad)
     shift_rad = wrap_angle_rad(reported_yaw_rad - enc.yaw_rad)
     # Built field by field rather than with dataclasses.replace (a tenth of the cost).
-    new_enc = EncoderTrack(  # positional, in field order (tests/core/test_perf_fields.py)
-        t_us,  # t_us
-        left_rad,  # left_rad
-        right_rad,  # right_rad
-        False,  # primed
-        enc.measured_t_us,  # measured_t_us
-        enc.left_radps,  # left_radps
-        enc.right_radps,  # right_radps
-        enc.speed_mps,  # speed_mps
-        enc.yaw_rate_radps,  # yaw_rate_radps
-        reported_yaw_rad,  # yaw_rad
-        None,  # standstill_from_us
-        None,  # standstill_until_us
+    new_enc = EncoderTrack(
+        t_us=t_us,
+        left_rad=left_rad,
+        right_rad=right_rad,
+        primed=False,
+        measured_t_us=enc.measured_t_us,
+        left_radps=enc.left_radps,
+        right_radps=enc.right_radps,
+        speed_mps=enc.speed_mps,
+        yaw_rate_radps=enc.yaw_rate_radps,
+        yaw_rad=reported_yaw_rad,
+        standstill_from_us=None,
+        standstill_until_us=None,
     )
-    new_gyro = GyroTrack(  # positional, in field order (tests/core/test_perf_fields.py)
-        gyro.t_us,  # t_us
-        gyro.raw_radps,  # raw_radps
-        gyro.filtered_radps,  # filtered_radps
-        gyro.bias_radps,  # bias_radps
-        gyro.bias_samples,  # bias_samples
-        gyro.bias_observed_s,  # bias_observed_s
-        gyro.yaw_rad,  # yaw_rad
-        wrap_angle_rad(gyro.odo_yaw_at_update_rad + shift_rad),  # odo_yaw_at_update_rad
+    new_gyro = GyroTrack(
+        t_us=gyro.t_us,
+        raw_radps=gyro.raw_radps,
+        filtered_radps=gyro.filtered_radps,
+        bias_radps=gyro.bias_radps,
+        bias_samples=gyro.bias_samples,
+        bias_observed_s=gyro.bias_observed_s,
+        yaw_rad=gyro.yaw_rad,
+        odo_yaw_at_update_rad=wrap_angle_rad(gyro.odo_yaw_at_update_rad + shift_rad),
     )
-    return EstimatorState(new_enc, new_gyro)
+    return EstimatorState(encoders=new_enc, gyro=new_gyro)
 
 
 def on_encoders(
@@ -376,7 +321,7 @@ def on_encoders(
         _is_timestamp(t_us)
         and _is_bus_angle(left_angle_rad)
         and _is_bus_angle(right_angle_rad)
-        and _geometry_ok(vehicle)
+        and geometry_usable(vehicle)
     ):
         return EncoderUpdate(state, SampleStatus.INVALID)
     if enc.t_us is None:
@@ -423,22 +368,24 @@ def on_encoders(
         )
         standstill_until_us = t_us + gap_limit_us
 
-    new = EncoderTrack(  # positional, in field order (tests/core/test_perf_fields.py)
-        t_us,  # t_us
-        left_angle_rad,  # left_rad
-        right_angle_rad,  # right_rad
-        True,  # primed
-        t_us,  # measured_t_us
-        left_radps,  # left_radps
-        right_radps,  # right_radps
-        (right_rim_mps + left_rim_mps) / 2.0,  # speed_mps
-        (right_rim_mps - left_rim_mps) / vehicle.track_m,  # yaw_rate_radps
-        wrap_angle_rad(enc.yaw_rad + d_yaw_rad),  # yaw_rad
-        standstill_from_us,  # standstill_from_us
-        standstill_until_us,  # standstill_until_us
+    new = EncoderTrack(
+        t_us=t_us,
+        left_rad=left_angle_rad,
+        right_rad=right_angle_rad,
+        primed=True,
+        measured_t_us=t_us,
+        left_radps=left_radps,
+        right_radps=right_radps,
+        speed_mps=(right_rim_mps + left_rim_mps) / 2.0,
+        yaw_rate_radps=(right_rim_mps - left_rim_mps) / vehicle.track_m,
+        yaw_rad=wrap_angle_rad(enc.yaw_rad + d_yaw_rad),
+        standstill_from_us=standstill_from_us,
+        standstill_until_us=standstill_until_us,
     )
     return EncoderUpdate(
-        EstimatorState(new, state.gyro), SampleStatus.ACCEPTED, implied_speed_radps=implied_radps
+        EstimatorState(encoders=new, gyro=state.gyro),
+        SampleStatus.ACCEPTED,
+        implied_speed_radps=implied_radps,
     )
 
 
@@ -510,18 +457,18 @@ def on_gyro(
     if gyro.t_us is None or t_us - gyro.t_us > params.gyro_gap_limit_us:
         # Nothing to integrate against: carry the heading over by odometry and restart the filter.
         status = SampleStatus.FIRST if gyro.t_us is None else SampleStatus.GAP
-        new = GyroTrack(  # positional, in field order (tests/core/test_perf_fields.py)
-            t_us,  # t_us
-            gyro_z_radps,  # raw_radps
-            gyro_z_radps,  # filtered_radps
-            gyro.bias_radps,  # bias_radps
-            gyro.bias_samples,  # bias_samples
-            gyro.bias_observed_s,  # bias_observed_s
-            _bridged_yaw_rad(gyro, odo_yaw_rad),  # yaw_rad
-            odo_yaw_rad,  # odo_yaw_at_update_rad
+        new = GyroTrack(
+            t_us=t_us,
+            raw_radps=gyro_z_radps,
+            filtered_radps=gyro_z_radps,
+            bias_radps=gyro.bias_radps,
+            bias_samples=gyro.bias_samples,
+            bias_observed_s=gyro.bias_observed_s,
+            yaw_rad=_bridged_yaw_rad(gyro, odo_yaw_rad),
+            odo_yaw_at_update_rad=odo_yaw_rad,
         )
         gap_us = None if gyro.t_us is None else t_us - gyro.t_us
-        return GyroUpdate(EstimatorState(enc, new), status, gap_us=gap_us)
+        return GyroUpdate(EstimatorState(encoders=enc, gyro=new), status, gap_us=gap_us)
 
     dt_s = (t_us - gyro.t_us) / _US_PER_S
     filtered_radps = gyro.filtered_radps + (gyro_z_radps - gyro.filtered_radps) * dt_s / (
@@ -550,17 +497,19 @@ def on_gyro(
         # Degraded mode, or wheels still (zero-angular-rate update): odometry turns the heading.
         yaw_rad = _bridged_yaw_rad(gyro, odo_yaw_rad)
 
-    new = GyroTrack(  # positional, in field order (tests/core/test_perf_fields.py)
-        t_us,  # t_us
-        gyro_z_radps,  # raw_radps
-        filtered_radps,  # filtered_radps
-        bias_radps,  # bias_radps
-        bias_samples,  # bias_samples
-        bias_observed_s,  # bias_observed_s
-        yaw_rad,  # yaw_rad
-        odo_yaw_rad,  # odo_yaw_at_update_rad
+    new = GyroTrack(
+        t_us=t_us,
+        raw_radps=gyro_z_radps,
+        filtered_radps=filtered_radps,
+        bias_radps=bias_radps,
+        bias_samples=bias_samples,
+        bias_observed_s=bias_observed_s,
+        yaw_rad=yaw_rad,
+        odo_yaw_at_update_rad=odo_yaw_rad,
     )
-    return GyroUpdate(EstimatorState(enc, new), SampleStatus.ACCEPTED, bias_updated=learn_bias)
+    return GyroUpdate(
+        EstimatorState(encoders=enc, gyro=new), SampleStatus.ACCEPTED, bias_updated=learn_bias
+    )
 
 
 def _age_us(now_us: int, t_us: int | None) -> int | None:
@@ -590,23 +539,23 @@ def estimate(state: EstimatorState, now_us: int, use_gyro: bool = True) -> Estim
         gyro_rate_radps if gyro_used and gyro_rate_radps is not None else enc.yaw_rate_radps
     )
     standstill = _is_timestamp(now_us) and _standstill_at(enc, now_us)
-    return Estimate(  # positional, in field order (tests/core/test_perf_fields.py)
-        enc.speed_mps,  # speed_mps
-        _bridged_yaw_rad(gyro, enc.yaw_rad),  # yaw_rad
-        yaw_rate_radps,  # yaw_rate_radps
-        gyro_used,  # gyro_used
-        enc.left_radps,  # left_wheel_radps
-        enc.right_radps,  # right_wheel_radps
-        enc.yaw_rad,  # odometry_yaw_rad
-        enc.yaw_rate_radps,  # odometry_yaw_rate_radps
-        gyro_rate_radps,  # gyro_yaw_rate_radps
-        None if gyro.t_us is None else gyro.raw_radps,  # gyro_reading_radps
-        disagreement_radps,  # gyro_odometry_disagreement_radps
-        gyro.bias_radps,  # gyro_bias_radps
-        gyro.bias_observed_s,  # gyro_bias_observed_s
-        _age_us(now_us, enc.measured_t_us),  # encoder_age_us
-        _age_us(now_us, gyro.t_us),  # gyro_age_us
-        standstill,  # standstill
+    return Estimate(
+        speed_mps=enc.speed_mps,
+        yaw_rad=_bridged_yaw_rad(gyro, enc.yaw_rad),
+        yaw_rate_radps=yaw_rate_radps,
+        gyro_used=gyro_used,
+        left_wheel_radps=enc.left_radps,
+        right_wheel_radps=enc.right_radps,
+        odometry_yaw_rad=enc.yaw_rad,
+        odometry_yaw_rate_radps=enc.yaw_rate_radps,
+        gyro_yaw_rate_radps=gyro_rate_radps,
+        gyro_reading_radps=None if gyro.t_us is None else gyro.raw_radps,
+        gyro_odometry_disagreement_radps=disagreement_radps,
+        gyro_bias_radps=gyro.bias_radps,
+        gyro_bias_observed_s=gyro.bias_observed_s,
+        encoder_age_us=_age_us(now_us, enc.measured_t_us),
+        gyro_age_us=_age_us(now_us, gyro.t_us),
+        standstill=standstill,
     )
 
 

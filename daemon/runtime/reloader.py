@@ -39,6 +39,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from daemon.exitcodes import ExitCode
+
 MEMORY_LIMIT_MB = 256
 CPU_LIMIT_S = 3
 """CPU seconds a request may use in the child (its import before the request not counted)."""
@@ -57,9 +59,6 @@ only ever runs on CPU time the control loop leaves (on a one-CPU computer, and i
 one-CPU test guest, a warm-up at nice 5 took whole ticks from the loop)."""
 MAX_OUTPUT_BYTES = 1 << 20
 MAX_REQUEST_BYTES = 1 << 16
-MAX_PROBLEMS = 50
-"""The child reports at most this many problems (a hostile file can have hundreds of
-thousands); the last one says how many more there were."""
 _NOTIFY_ENV = ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")
 
 
@@ -120,9 +119,11 @@ def _warm_up(memory_mb: int) -> str | None:
 
 
 def _load(path: str | None, overrides: Sequence[str], memory_mb: int) -> tuple[str, Any]:
-    from daemon.config.loader import ConfigError
+    from daemon.config.loader import MAX_PROBLEMS, ConfigError
     from daemon.config.settings import load_config
 
+    # At most MAX_PROBLEMS lines in the answer (a hostile file can have hundreds of thousands),
+    # the last one saying how many more there were.
     try:
         return "ok", load_config(path, overrides)
     except ConfigError as err:
@@ -185,17 +186,17 @@ def child_main(argv: Sequence[str] | None = None) -> int:
         request = (None, [], CPU_LIMIT_S)
         problem = problem or f"the reloader ran out of memory (limit {args.memory_mb} MiB)"
     if request is None:
-        return 0
+        return ExitCode.OK
     path, overrides, cpu_s = request
     if problem is not None:
         _answer(("refused", [problem], notes))
-        return 0
+        return ExitCode.OK
     try:
         _limit_cpu(cpu_s)
     except (ValueError, OSError) as exc:
         notes.append(f"the reloader runs without its CPU limit ({exc})")
     _answer((*_load(path, overrides, args.memory_mb), notes))
-    return 0
+    return ExitCode.OK
 
 
 # ------------------------------------------------------------------------------ parent
