@@ -42,15 +42,10 @@ from daemon.runtime.notify import Notifier, watchdog_interval_us
 from daemon.runtime.recorder import CLOSE_GRACE_S, Recorder, close_recorder_within
 from daemon.runtime.reloader import Reloader, ReloadResult
 from daemon.runtime.scheduler import Ticker, monotonic_us
-from drivers.can.bus import (
-    AsyncFrameSource,
-    BusError,
-    BusErrorKind,
-    BusOpenError,
-    Frame,
-    FrameSender,
-    open_bus,
-)
+from drivers.can.bus import open_bus
+from drivers.can.buserror import BusError, BusErrorKind, BusOpenError
+from drivers.can.sender import FrameSender
+from drivers.can.source import AsyncFrameSource, Frame
 
 if TYPE_CHECKING:
     from daemon.runtime.deferred import DeferredRecorder

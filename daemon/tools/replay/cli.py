@@ -38,7 +38,7 @@ def main(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
             return ExitCode.CONFIG
-        from drivers.can.bus import BusOpenError
+        from drivers.can.buserror import BusOpenError
 
         try:
             played = play_log(path, cfg, interface=args.interface, channel=args.channel)

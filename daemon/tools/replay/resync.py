@@ -35,8 +35,9 @@ from daemon.tools.replay.oracle import Oracle
 from daemon.tools.replay.own import LATCHING_MASK, OWN_MESSAGES, payload, with_counter
 from daemon.tools.replay.result import KEPT_REPORTS, RecordingGap, ReplayedTick, ReplayResult
 from daemon.tools.replay.writers import ReplayWriter
-from drivers.can.codec import Codec, Transmitter
+from drivers.can.codec import Codec
 from drivers.can.e2e import COUNTER_MODULO
+from drivers.can.transmitter import Transmitter
 
 MIN_FRAME_BITS = 47  # the shortest CAN frame (standard, no data) without stuff bits
 GAP_SLACK_S = 0.1  # a marker's Value is rounded up to this
