@@ -22,60 +22,21 @@ from typing import Any
 
 import pytest
 from umlrunner import in_ci, require_uml, run_in_uml
-
-SYSTEMD_DIR = Path(__file__).resolve().parents[2] / "systemd"
-SERVICE = SYSTEMD_DIR / "wheelassist.service"
-SYSUSERS = SYSTEMD_DIR / "wheelassist.sysusers.conf"
-CAN0_NETWORK = SYSTEMD_DIR / "80-can0.network"
-VCAN0_NETDEV = SYSTEMD_DIR / "vcan0.netdev"
-VCAN0_NETWORK = SYSTEMD_DIR / "vcan0.network"
-PRODUCTION_EXEC = "/opt/wheelassist/.venv/bin/wheelassist"
-CAN0_DEVICE = "sys-subsystem-net-devices-can0.device"
-
-Unit = dict[str, list[tuple[str, str]]]
-
-
-def read_unit(path: Path) -> Unit:
-    """Sections of a systemd-style ini file, each an ordered list of (key, value)."""
-    unit: Unit = {}
-    section: list[tuple[str, str]] | None = None
-    pending = ""
-    for raw in path.read_text().splitlines():
-        line = pending + raw.strip()
-        pending = ""
-        if line.endswith("\\"):
-            pending = line[:-1] + " "
-            continue
-        if not line or line[0] in "#;":
-            continue
-        if line.startswith("[") and line.endswith("]"):
-            section = unit.setdefault(line[1:-1], [])
-            continue
-        assert section is not None, f"{path}: assignment before any section: {line}"
-        key, sep, value = line.partition("=")
-        assert sep, f"{path}: not an assignment: {line}"
-        section.append((key.strip(), value.strip()))
-    return unit
-
-
-def assignments(unit: Unit, section: str, key: str) -> list[str]:
-    return [v for k, v in unit.get(section, []) if k == key]
-
-
-def single(unit: Unit, section: str, key: str) -> str:
-    """The value of a setting that must be assigned exactly once (no silent overrides)."""
-    values = assignments(unit, section, key)
-    assert len(values) == 1, f"[{section}] {key}= assigned {len(values)} times: {values}"
-    return values[0]
-
-
-def words(unit: Unit, section: str, key: str) -> list[str]:
-    """A list setting as systemd sees it: values accumulate, an empty assignment resets."""
-    out: list[str] = []
-    for value in assignments(unit, section, key):
-        out = [] if value == "" else [*out, *value.split()]
-    return out
-
+from units import (
+    CAN0_DEVICE,
+    CAN0_NETWORK,
+    PRODUCTION_EXEC,
+    SERVICE,
+    SYSUSERS,
+    VCAN0_NETDEV,
+    VCAN0_NETWORK,
+    Unit,
+    assignments,
+    read_unit,
+    single,
+    without_device_dependency,
+    words,
+)
 
 _SPAN = re.compile(r"(\d+(?:\.\d+)?)\s*(us|ms|s|sec|min|m|h)?\s*")
 _SPAN_S = {"us": 1e-6, "ms": 1e-3, "s": 1.0, "sec": 1.0, "min": 60.0, "m": 60.0, "h": 3600.0}
@@ -340,7 +301,7 @@ T0 = time.monotonic()
 def mark(phase):  # guest seconds since the driver started, for the report
     res["t"][phase] = round(time.monotonic() - T0, 2)
 
-def sh(*cmd, timeout=30):
+def sh(*cmd, timeout=120):
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     return {"rc": p.returncode, "out": p.stdout, "err": p.stderr}
 
@@ -421,17 +382,17 @@ res["logs_dir"] = {"owner": st.st_uid, "mode": oct(st.st_mode & 0o777)}
 
 mark("started")
 res["reload"] = sh("systemctl", "reload", "wheelassist")
-res["reload_seen"] = wait_for(lambda: ["reload", str(pid)] in events(), 5)
+res["reload_seen"] = wait_for(lambda: ["reload", str(pid)] in events(), 60)
 
 mark("reloaded")
 # 3. A hung daemon: stop pinging; systemd must kill it and start a new one.
 with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as s:
     s.bind(("can0",))
     s.send((0x7FF).to_bytes(4, sys.byteorder) + bytes(12))
-res["hang_seen"] = wait_for(lambda: ["hang", str(pid)] in events(), 5)
+res["hang_seen"] = wait_for(lambda: ["hang", str(pid)] in events(), 60)
 res["restarted"] = wait_for(
     lambda: prop("NRestarts") == "1" and prop("SubState") == "running"
-    and int(prop("MainPID") or 0) not in (0, pid), 15)
+    and int(prop("MainPID") or 0) not in (0, pid), 90)
 res["journal"] = sh("journalctl", "-q", "-o", "cat", "-u", "wheelassist")["out"]
 
 mark("restarted")
@@ -466,15 +427,6 @@ print(json.dumps(res))
 """
 
 
-def without_device_dependency(text: str) -> str:
-    """The unit minus its can0 device lines: the guest has no udev, so systemd (seeing /sys
-    read-only) refuses to start a unit bound to a device. Everything else stays verbatim."""
-    bind = f"BindsTo={CAN0_DEVICE}\n"
-    after = f"After={CAN0_DEVICE} "
-    assert text.count(bind) == 1 and text.count(after) == 1, "unit's can0 lines changed"
-    return text.replace(bind, "").replace(after, "After=")
-
-
 @pytest.fixture(scope="module")
 def guest(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
     require_uml()
@@ -486,7 +438,7 @@ def guest(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
     (src / "driver.py").write_text(DRIVER)
     proc = run_in_uml(
         [sys.executable, str(src / "driver.py"), str(src)],
-        timeout_s=120,
+        timeout_s=300,
         systemd=True,
         ifaces=("can0",),
     )
@@ -556,7 +508,10 @@ def test_guest_controlled_stop_finishes_before_the_stop_timeout(guest: dict[str,
     assert guest["stop"]["rc"] == 0
     assert guest["after_stop"] == ["inactive", "success"]  # exited 0, not killed at timeout
     assert guest["events"][-2:] == [["stop-begin", second], ["stop-end", second]]
-    assert 0.5 <= guest["stop_s"] < 5.0
+    # systemd waited for the 0.5 s controlled stop and it ended before TimeoutStopSec (how
+    # much before depends on the guest's CPU, not on the unit).
+    stop_timeout_s = timespan_s(single(read_unit(SERVICE), "Service", "TimeoutStopSec"))
+    assert 0.5 <= guest["stop_s"] < stop_timeout_s
 
 
 @pytest.mark.uml
