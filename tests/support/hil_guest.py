@@ -3,14 +3,14 @@
     .venv/bin/python tests/support/hil_guest.py SCENARIO OUT_JSON
 
 ``tests/system/test_hil_vcan.py`` boots one guest per scenario (``tests/support/umlrunner.py``,
-vcan0 up) and
-asserts on OUT_JSON on the host; this script only drives and records, it judges nothing. What
-runs in the guest, each its own process as on a chair:
+vcan0 up) and asserts on OUT_JSON on the host; this script only drives and records, it judges
+nothing. It runs the code of the interpreter that runs it (its venv's ``wheelassist``), so a
+checkout in any folder tests itself. What runs in the guest, each its own process as on a chair:
 
-- the daemon, started the way systemd starts it: ``.venv/bin/wheelassist run --config FILE``
+- the daemon, started the way systemd starts it: ``wheelassist run --config FILE``
   with ``NOTIFY_SOCKET`` (an ``AF_UNIX`` datagram socket this script binds) and
   ``WATCHDOG_USEC`` (the shipped unit's ``WatchdogSec``) in its environment;
-- the simulated chair: ``.venv/bin/wheelassist responder --interface socketcan --channel vcan0
+- the simulated chair: ``wheelassist responder --interface socketcan --channel vcan0
   --script CSV``; for ``joystick-stop`` the same node, codec, model and ``run_responder`` in a
   helper process (``responder-with-dropout``, below), since the responder's command line has
   no way to silence the joystick module alone;
@@ -59,7 +59,8 @@ from pathlib import Path
 from typing import IO, Any
 
 REPO = Path(__file__).resolve().parents[2]
-WHEELASSIST = REPO / ".venv" / "bin" / "wheelassist"
+WHEELASSIST = Path(sys.executable).parent / "wheelassist"
+"""The console script of the interpreter running this (the checkout's own venv)."""
 UNIT = REPO / "systemd" / "wheelassist.service"
 CHANNEL = "vcan0"
 OBSERVED = ("WheelSpeeds", "WheelCommand", "AssistStatus", "ChairStatus")
@@ -415,7 +416,7 @@ def run_scenario(name: str, out: Path) -> dict[str, Any]:
 
 
 def _rel(lines: Lines | None, t0: float) -> list[list[Any]]:
-    return [] if lines is None else [[round(t - t0, 6), text] for t, text in lines.lines[-60:]]
+    return [] if lines is None else [[round(t - t0, 6), text] for t, text in lines.lines[-400:]]
 
 
 def _responder_argv(sc: Scenario, script: Path, summary: Path) -> list[str]:
