@@ -15,10 +15,16 @@ Adapted for the guest, and nothing else:
   ``timing.watchdog_late_ms`` from 250 to 1000 ms in proportion: the guest's one CPU is slow
   (the rule "pings at half the interval, none after a tick later than half of it" is kept);
 - the daemon is installed at the unit's path, ``/opt/wheelassist/.venv``, as a venv of the
-  development interpreter bind-mounted at ``/opt/wheelassist/python`` (registered with
-  ldconfig, as a distribution's libpython would be) with the repository's packages on its
-  path: the development venv lives under /root, which the unit's ``ProtectHome=yes`` hides.
-  The sandbox itself is the shipped one.
+  test's interpreter bind-mounted at ``/opt/wheelassist/python`` (registered with ldconfig, as
+  a distribution's libpython would be), with this checkout bind-mounted read-only at
+  ``/opt/wheelassist/src`` and the test venv's site-packages (the dependencies) at
+  ``/opt/wheelassist/deps``, both on its path as plain entries: nothing the daemon imports
+  lies outside /opt, so a checkout in any folder works (under /root, which ``ProtectHome=yes``
+  hides; under /tmp, which ``PrivateTmp=yes`` hides; in a folder only root may enter). The
+  sandbox itself is the shipped one.
+
+The tests judge what the daemon and systemd did, in order (``guest.judged``): a run whose
+checks fail while the host starved the guest is run again with a warning.
 """
 
 from __future__ import annotations
@@ -28,15 +34,14 @@ import os
 import re
 import shutil
 import sys
-import warnings
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
-from test_hil_vcan import GuestPriority, on_one_cpu, starved_ms
-from test_systemd_units import SERVICE, SYSUSERS, read_unit, single, without_device_dependency
+from guest import GuestPriority, judged, on_one_cpu, require_this_checkout, starvation
 from umlrunner import require_uml, run_in_uml
+from units import SERVICE, SYSUSERS, read_unit, single, without_device_dependency
 
 from daemon.core.faults import Fault
 from daemon.core.safety import brake_deadline_s
@@ -44,7 +49,6 @@ from daemon.core.tick import Mode
 from drivers.whill_sim.model import WhillParams
 
 REPO = Path(__file__).resolve().parents[2]
-ATTEMPTS = 2
 DESCRIPTION = "wheelassist assistive-drive daemon (CAN can0)"
 """The unit's Description=, as systemd's own messages quote it."""
 GUEST_SLOWDOWN = 5.0
@@ -61,10 +65,6 @@ DROP_IN = f"""[Service]
 # The guest's CPU is slow: 4 x the shipped WatchdogSec=0.5.
 WatchdogSec={WATCHDOG_S:g}
 """
-if str(Path(__file__).resolve()).startswith("/tmp/"):
-    # A checkout under /tmp (a CI clone) is invisible behind the unit's PrivateTmp=yes; on a
-    # chair the code lives in /opt. Only the test's copy of the unit drops it.
-    DROP_IN += "PrivateTmp=no\n"
 
 CONFIG = f"""bus:
   channel: vcan0
@@ -116,8 +116,15 @@ pathlib.Path("/etc/ld.so.conf.d/wheelassist-python.conf").write_text(f"{opt}/pyt
 res["ldconfig"] = sh("ldconfig")
 res["venv"] = sh(f"{opt}/python/bin/python3", "-m", "venv", "--without-pip", f"{opt}/.venv")
 site = next((opt / ".venv" / "lib").glob("python3*/site-packages"))
-dev_site = next((repo / ".venv" / "lib").glob("python3*/site-packages"))
-(site / "wheelassist-checkout.pth").write_text(f"import site; site.addsitedir({str(dev_site)!r})\n")
+# This checkout and this interpreter's site-packages, read-only under /opt, as plain path
+# entries: their own .pth files (the editable install's finder, naming the checkout's path)
+# are not processed, so nothing the daemon imports lies outside /opt.
+deps = next(p for p in map(pathlib.Path, sys.path) if p.name == "site-packages" and
+            str(p).startswith(sys.prefix))
+for name, source in (("src", repo), ("deps", deps)):
+    (opt / name).mkdir()
+    res["bind_" + name] = sh("mount", "--bind", "-o", "ro", str(source), str(opt / name))
+(site / "wheelassist.pth").write_text(f"{opt}/src\n{opt}/deps\n")
 entry = opt / ".venv" / "bin" / "wheelassist"
 entry.write_text(f"#!{opt}/.venv/bin/python3\nimport sys\nfrom daemon.cli import main\n"
                  "sys.exit(main())\n")
@@ -148,8 +155,9 @@ try:
     if not opened:
         raise RuntimeError(f"the daemon never opened its bus: {res['status_at_open']}")
     responder = subprocess.Popen(
-        [str(repo / ".venv/bin/wheelassist"), "responder", "--interface", "socketcan",
-         "--channel", "vcan0", "--script", str(script), "--summary-json", str(summary)],
+        [str(pathlib.Path(sys.executable).parent / "wheelassist"), "responder",
+         "--interface", "socketcan", "--channel", "vcan0", "--script", str(script),
+         "--summary-json", str(summary)],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     if not observer.first.wait(60):
         raise RuntimeError("the responder never sent a frame")
@@ -221,9 +229,40 @@ print(json.dumps(res))
 """
 
 
+class Guest:
+    """The module's systemd guest: its first run, and a rerun only when ``judged`` asks."""
+
+    def __init__(self, src: Path, argv: list[str]) -> None:
+        self._src = src
+        self._argv = argv
+        self._runs: list[dict[str, Any]] = []
+
+    def first(self) -> dict[str, Any]:
+        return self._runs[0] if self._runs else self._run()
+
+    def rerun(self) -> dict[str, Any]:
+        return self._runs[1] if len(self._runs) > 1 else self._run()
+
+    def _run(self) -> dict[str, Any]:
+        with GuestPriority():
+            # One CPU for the guest, as in test_hil_vcan.py.
+            proc = on_one_cpu(
+                min(os.sched_getaffinity(0)), run_in_uml, self._argv, timeout_s=150, systemd=True
+            )
+        (self._src / f"guest-{len(self._runs)}.json").write_text(proc.stdout)
+        try:
+            res: dict[str, Any] = json.loads(proc.stdout)
+        except ValueError:
+            res = {"errors": [f"no record: {proc.stdout[-2000:]}\n{proc.stderr[-2000:]}"]}
+        res["guest_rc"] = proc.returncode
+        self._runs.append(res)
+        return res
+
+
 @pytest.fixture(scope="module")
-def guest(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
+def guest(tmp_path_factory: pytest.TempPathFactory) -> Guest:
     require_uml()
+    require_this_checkout()
     src = tmp_path_factory.mktemp("systemd-hil")
     shutil.copy(SYSUSERS, src / SYSUSERS.name)
     (src / "wheelassist-guest.service").write_text(without_device_dependency(SERVICE.read_text()))
@@ -233,24 +272,20 @@ def guest(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
     (src / "driver.py").write_text(DRIVER)
     argv = [sys.executable, str(src / "driver.py"), str(src), str(REPO)]
     argv += [str(STATUS_AT_S), str(SIGSTOP_AT_S)]
-    starved: list[float] = []
-    for attempt in range(ATTEMPTS):
-        with GuestPriority():
-            # One CPU for the guest, as in test_hil_vcan.py.
-            proc = on_one_cpu(
-                min(os.sched_getaffinity(0)), run_in_uml, argv, timeout_s=150, systemd=True
-            )
-        assert proc.returncode == 0, f"guest rc={proc.returncode}\n{proc.stdout}\n{proc.stderr}"
-        (src / f"guest-{attempt}.json").write_text(proc.stdout)
-        res: dict[str, Any] = json.loads(proc.stdout)
-        late_ms = starved_ms(res)
-        if late_ms is None or attempt == ATTEMPTS - 1:
-            break
-        starved.append(late_ms)  # the host froze the guest: see test_hil_vcan.starved_ms
-    if starved:
-        warnings.warn(f"systemd guest run again; starved before by {starved} ms", stacklevel=1)
-    assert res["errors"] == [], (res["errors"], log(res))
-    yield res
+    return Guest(src, argv)
+
+
+def judge(name: str, guest: Guest, check: Callable[[dict[str, Any]], None]) -> None:
+    """``check`` the guest's record, the rig first; a starved guest is run again."""
+
+    def full(res: dict[str, Any]) -> None:
+        assert res["errors"] == [] and res["guest_rc"] == 0, (res["errors"], log(res))
+        check(res)
+
+    def starved(res: dict[str, Any]) -> str | None:
+        return starvation(res, [m for _, m in res.get("journal", [])])
+
+    judged(name, guest.first, guest.rerun, full, starved)
 
 
 def journal_t(res: dict[str, Any], text: str) -> float:
@@ -278,7 +313,15 @@ def chair_speed_mps(res: dict[str, Any], t_s: float) -> float:
 
 
 @pytest.mark.uml
-def test_unit_starts_as_notify_and_shows_the_daemons_status(guest: dict[str, Any]) -> None:
+def test_unit_starts_as_notify_and_shows_the_daemons_status(guest: Guest) -> None:
+    judge(
+        "unit_starts_as_notify_and_shows_the_daemons_status",
+        guest,
+        check_unit_starts_as_notify_and_shows_the_daemons_status,
+    )
+
+
+def check_unit_starts_as_notify_and_shows_the_daemons_status(guest: dict[str, Any]) -> None:
     assert guest["state"] == "running"
     assert guest["sysusers"]["rc"] == 0 and guest["venv"]["rc"] == 0
     assert guest["first"]["WatchdogUSec"] == f"{WATCHDOG_S:g}s"
@@ -304,7 +347,15 @@ def test_unit_starts_as_notify_and_shows_the_daemons_status(guest: dict[str, Any
 
 
 @pytest.mark.uml
-def test_frozen_daemon_is_killed_by_the_watchdog_and_restarted(guest: dict[str, Any]) -> None:
+def test_frozen_daemon_is_killed_by_the_watchdog_and_restarted(guest: Guest) -> None:
+    judge(
+        "frozen_daemon_is_killed_by_the_watchdog_and_restarted",
+        guest,
+        check_frozen_daemon_is_killed_by_the_watchdog_and_restarted,
+    )
+
+
+def check_frozen_daemon_is_killed_by_the_watchdog_and_restarted(guest: dict[str, Any]) -> None:
     messages = [m for _, m in guest["journal"]]
     assert any("Watchdog timeout" in m for m in messages), log(guest)
     assert int(guest["second"]["NRestarts"]) >= 1
@@ -330,7 +381,15 @@ def test_frozen_daemon_is_killed_by_the_watchdog_and_restarted(guest: dict[str, 
 
 
 @pytest.mark.uml
-def test_chair_braked_on_its_own_before_the_restart(guest: dict[str, Any]) -> None:
+def test_chair_braked_on_its_own_before_the_restart(guest: Guest) -> None:
+    judge(
+        "chair_braked_on_its_own_before_the_restart",
+        guest,
+        check_chair_braked_on_its_own_before_the_restart,
+    )
+
+
+def check_chair_braked_on_its_own_before_the_restart(guest: dict[str, Any]) -> None:
     summary = guest["responder"]["summary"]
     stop_t, restart_t = sigstop_t(guest), guest["restart_t"]
     timeouts = [
@@ -354,7 +413,11 @@ def test_chair_braked_on_its_own_before_the_restart(guest: dict[str, Any]) -> No
 
 
 @pytest.mark.uml
-def test_systemctl_stop_is_clean(guest: dict[str, Any]) -> None:
+def test_systemctl_stop_is_clean(guest: Guest) -> None:
+    judge("systemctl_stop_is_clean", guest, check_systemctl_stop_is_clean)
+
+
+def check_systemctl_stop_is_clean(guest: dict[str, Any]) -> None:
     assert guest["stop"]["rc"] == 0
     after = guest["after_stop"]
     assert after["ActiveState"] == "inactive"
