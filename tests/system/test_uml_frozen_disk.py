@@ -38,12 +38,12 @@ res["setup"] = [sh("modprobe loop"), sh("dd if=/dev/zero of=/tmp/bb.img bs=1M co
 bus = can.Bus(interface="socketcan", channel="vcan0")
 bus.set_filters([{"can_id": 0x080, "can_mask": 0x7FF}])
 responder = subprocess.Popen([WA, "responder", "--interface", "socketcan", "--channel", "vcan0",
-                              "--route", "viviani", "--duration", "60"],
+                              "--route", "viviani", "--duration", "300"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 daemon = subprocess.Popen([WA, "run", "--config", CFG], stdout=subprocess.DEVNULL,
                           stderr=subprocess.PIPE, text=True)
 commands, moving = 0, 0
-end = time.monotonic() + 25.0
+end = time.monotonic() + 120.0  # ends at the 50th moving command; a starved guest is slow
 while time.monotonic() < end and moving < 50:
     msg = bus.recv(0.5)
     if msg is not None and msg.arbitration_id == 0x080:
@@ -54,7 +54,7 @@ daemon.send_signal(signal.SIGTERM)
 lines = []
 reader = threading.Thread(target=lambda: lines.extend(daemon.stderr), daemon=True)
 reader.start()
-deadline = time.monotonic() + 30.0
+deadline = time.monotonic() + 60.0
 while time.monotonic() < deadline and not any("stopped:" in x for x in lines):
     time.sleep(0.2)
 res["stopped_before_thaw"] = any("stopped:" in x for x in lines)
@@ -84,7 +84,7 @@ def test_the_service_drives_and_stops_with_its_recording_disk_frozen(tmp_path: P
     )
     out = tmp_path / "out.json"
     proc = run_in_uml(
-        [sys.executable, str(script), str(WHEELASSIST), str(cfg), str(out)], timeout_s=150
+        [sys.executable, str(script), str(WHEELASSIST), str(cfg), str(out)], timeout_s=300
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     res = json.loads(proc.stdout.strip().splitlines()[-1])

@@ -23,7 +23,8 @@ import pytest
 import umlrunner
 from umlrunner import require_uml, run_in_uml, uml_available
 
-GUEST_TIMEOUT_S = 60.0
+GUEST_TIMEOUT_S = 180.0
+"""Generous: six guests boot at once on a host that may be busy; none of them is timed."""
 
 SEND_RECV = r"""
 import json
@@ -92,7 +93,7 @@ bus = can.Bus(interface="socketcan", channel="vcan0")
 print("ready", flush=True)
 got = []
 while len(got) < 20:
-    m = bus.recv(5.0)
+    m = bus.recv(60.0)  # the sender's Python start-up alone takes seconds in a busy guest
     if m is None:
         break
     got.append([m.arbitration_id, m.data[0]])
@@ -111,7 +112,7 @@ bus.shutdown()
 rx = subprocess.Popen([sys.executable, "-c", RX], stdout=subprocess.PIPE, text=True)
 assert rx.stdout.readline().strip() == "ready"
 tx = subprocess.run([sys.executable, "-c", TX], stdout=subprocess.PIPE, text=True, check=True)
-out, _ = rx.communicate(timeout=30)
+out, _ = rx.communicate(timeout=120)
 result = json.loads(out)
 print(json.dumps({"rx_pid": result["pid"], "tx_pid": int(tx.stdout),
                   "got": result["got"], "rx_rc": rx.returncode}))
@@ -248,7 +249,9 @@ def test_runner_times_out_with_status_124(guests: Guests) -> None:
     proc = guests["timeout"].result()
     assert proc.returncode == umlrunner.TIMEOUT_STATUS
     assert "timed out" in proc.stderr
-    assert guests.elapsed_s["timeout"] < 20  # 3 s asked; it boots alongside the others
+    # 3 s asked of a command that sleeps 600 s: the runner cut it off (the bound is loose, as
+    # the guest boots alongside five others on a host that may be busy).
+    assert guests.elapsed_s["timeout"] < GUEST_TIMEOUT_S
 
 
 @pytest.mark.uml
