@@ -12,6 +12,7 @@ import asyncio
 import math
 import time
 import uuid
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -199,23 +200,41 @@ def test_the_live_recording_replays_to_the_same_bits(tmp_path: Path) -> None:
     """Frames are taken in at each tick (early, then at the deadline) and recorded in the order
     they were decided on, stamped with their arrival time (on this virtual bus: the wall-clock
     stamp of the send, mapped onto the monotonic clock): replaying the recording through the
-    same tick gives every WheelCommand and status frame the service sent, bit for bit."""
-    path = tmp_path / "live.blf"
+    same tick gives every WheelCommand and status frame the service sent, bit for bit.
+
+    The replay is judged on every run, however the machine treated it. That the drive also
+    moved is a precondition of a meaningful recording, not the service's doing: a process kept
+    from the CPU starves the simulated chair of its slots (it then stops on its own), so such a
+    run is driven once more with a warning, and only a second starved run fails."""
     script = [(0.0, 0.0, 0.0), (0.8, 0.0, 0.0), (1.0, 0.6, 0.2), (3.0, 0.6, -0.3), (9.0, 0.6, 0.0)]
-    rc, summary, service = asyncio.run(
-        _drive(script, stop_after_s=2.5, duration_s=6.0, recorder=SyncRecorder(path))
-    )
-    assert rc == 0 and summary.distance_m > 0.3
-    messages = list(can.LogReader(str(path)))
-    rx = [m for m in messages if m.is_rx]
-    assert len(rx) > 500 and service.stats.commands_sent > 200
-    # The whole recording is in time order: frames by arrival (never before the previous
-    # tick), each tick's records at its time, after the frames it took in.
-    stamps = [m.timestamp for m in messages]
-    assert stamps == sorted(stamps)
-    result = replay(path, load_config(None, ["bus.interface=virtual", "recording.enabled=false"]))
-    assert result.identical, result.first_difference
-    assert result.ticks == service.stats.ticks
+    for attempt in (1, 2):
+        path = tmp_path / f"live-{attempt}.blf"
+        rc, summary, service = asyncio.run(
+            _drive(script, stop_after_s=2.5, duration_s=6.0, recorder=SyncRecorder(path))
+        )
+        assert rc == 0
+        messages = list(can.LogReader(str(path)))
+        # The whole recording is in time order: frames by arrival (never before the previous
+        # tick), each tick's records at its time, after the frames it took in.
+        stamps = [m.timestamp for m in messages]
+        assert stamps == sorted(stamps)
+        cfg = load_config(None, ["bus.interface=virtual", "recording.enabled=false"])
+        result = replay(path, cfg)
+        assert result.identical, result.first_difference
+        assert result.ticks == service.stats.ticks
+        rx = sum(1 for m in messages if m.is_rx)
+        drove = summary.distance_m > 0.3 and rx > 500 and service.stats.commands_sent > 200
+        if drove:
+            return
+        starved = (
+            f"missed {summary.missed_slots} slots, up to {summary.max_send_late_ms:.0f} ms late"
+        )
+        if attempt == 1 and summary.missed_slots > 0:
+            warnings.warn(
+                f"the simulated chair was starved ({starved}): driving again", stacklevel=1
+            )
+            continue
+        pytest.fail(f"the drive did not move ({summary.distance_m:.2f} m, {rx} frames, {starved})")
 
 
 def test_a_failed_reopen_is_tried_again_with_the_next_backoff(
