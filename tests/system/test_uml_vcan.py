@@ -23,6 +23,8 @@ import pytest
 import umlrunner
 from umlrunner import require_uml, run_in_uml, uml_available
 
+import daemon.tools.bench.uml as bench_uml
+
 GUEST_TIMEOUT_S = 180.0
 """Generous: six guests boot at once on a host that may be busy; none of them is timed."""
 
@@ -275,7 +277,7 @@ def test_systemd_as_pid1_runs_transient_units(guests: Guests) -> None:
 def test_missing_uml_names_the_package_and_the_install_command(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    monkeypatch.setattr(umlrunner, "_SEARCH_PATH", "/nonexistent")
+    monkeypatch.setattr(bench_uml, "SEARCH_PATH", "/nonexistent")
     ok, why = uml_available()
     assert not ok
     assert "user-mode-linux" in why
@@ -283,7 +285,7 @@ def test_missing_uml_names_the_package_and_the_install_command(
 
 
 def test_missing_uml_fails_in_ci_and_skips_locally(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(umlrunner, "_SEARCH_PATH", "/nonexistent")
+    monkeypatch.setattr(bench_uml, "SEARCH_PATH", "/nonexistent")
     monkeypatch.setenv("CI", "true")
     with pytest.raises(pytest.fail.Exception, match="CI is set"):
         require_uml()

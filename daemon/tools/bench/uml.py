@@ -31,7 +31,7 @@ RUNNER = CHECKOUT / "tests" / "uml" / "run-in-uml.sh"
 UML_MODULES = Path("/usr/lib/uml/modules")
 INSTALL_HINT = "apt-get install user-mode-linux kmod  (or: bash tests/uml/ensure-uml.sh)"
 _TOOLS = {"bash": "bash", "linux.uml": "user-mode-linux", "insmod": "kmod", "modprobe": "kmod"}
-_SEARCH_PATH = os.pathsep.join([os.environ.get("PATH", ""), "/usr/sbin", "/usr/bin", "/sbin"])
+SEARCH_PATH = os.pathsep.join([os.environ.get("PATH", ""), "/usr/sbin", "/usr/bin", "/sbin"])
 _IFNAME = re.compile(r"[A-Za-z0-9_.-]{1,15}")  # IFNAMSIZ - 1
 # Seconds the host waits beyond the guest's own timeout before it stops the runner itself.
 _BACKSTOP_S = 30.0
@@ -43,7 +43,7 @@ def uml_available() -> tuple[bool, str]:
     if not RUNNER.is_file():
         return False, f"{RUNNER} not found (the guest runs from a checkout, not from a wheel)"
     for tool, package in _TOOLS.items():
-        if shutil.which(tool, path=_SEARCH_PATH) is None:
+        if shutil.which(tool, path=SEARCH_PATH) is None:
             return False, f"{tool} not found (package {package}); install with: {INSTALL_HINT}"
     needed = ("net/can/can-raw.ko", "drivers/net/can/vcan.ko", "fs/overlayfs/overlay.ko")
     kernels = sorted(UML_MODULES.glob("*/kernel")) if UML_MODULES.is_dir() else []
@@ -97,9 +97,9 @@ def run_in_uml(
     )
     if systemd:
         child_env["WHEELASSIST_UML_SYSTEMD"] = "1"
-    child_env.setdefault("PATH", _SEARCH_PATH)
+    child_env.setdefault("PATH", SEARCH_PATH)
 
-    cmd = [shutil.which("bash", path=_SEARCH_PATH) or "/bin/bash", str(RUNNER), *argv]
+    cmd = [shutil.which("bash", path=SEARCH_PATH) or "/bin/bash", str(RUNNER), *argv]
     with subprocess.Popen(
         cmd,
         env=child_env,
