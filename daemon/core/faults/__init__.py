@@ -1,0 +1,34 @@
+"""The faults: what each ``AssistStatus.FaultBits`` bit means (``table``) and the rule that
+latches, clears and reports them (``latch``).
+
+The monitors that judge each fault's cause every tick are ``daemon.core.monitors``; this
+package only describes the faults, so it imports nothing of the tick.
+"""
+
+from daemon.core.faults.table import (
+    BRAKING,
+    DEGRADING,
+    LATCHING,
+    TABLE,
+    UNMAPPED_INJECTIONS,
+    Fault,
+    FaultInfo,
+    Kind,
+    Stop,
+    bits,
+    from_bits,
+)
+
+__all__ = [
+    "BRAKING",
+    "DEGRADING",
+    "LATCHING",
+    "TABLE",
+    "UNMAPPED_INJECTIONS",
+    "Fault",
+    "FaultInfo",
+    "Kind",
+    "Stop",
+    "bits",
+    "from_bits",
+]
