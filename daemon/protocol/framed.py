@@ -141,6 +141,11 @@ class DaemonCore:
         self.receiver.reset()
         return self.log_event(LogKind.DAEMON_START, START_RECEIVER_RESET, 0.0)
 
+    def schedule_status(self, due_us: int) -> None:
+        """Make the next ``AssistStatus``/``AssistState`` due at ``due_us`` (replay follows a
+        log's status phase with it, as mid-drive the schedule's own phase is unknown)."""
+        self.state.schedule.next_status_us = due_us
+
     def run_tick(self, now_us: int, *, bus_ok: bool = True, shutdown: bool = False) -> TickFrames:
         events: Sequence[Decoded | Rejected] = self._pending
         self._pending = []
@@ -188,7 +193,14 @@ class DaemonCore:
             send = ()
             marker = self.log_event(LogKind.COMMAND_NOT_SENT, NOT_SENT_BUS_DOWN, 0.0)
         records = (*logs, marker, *(status if bus_ok else ()))
-        return TickFrames(out, wheel, status, tuple(logs), send, records)
+        return TickFrames(
+            output=out,
+            wheel_command=wheel,
+            status=status,
+            log_events=tuple(logs),
+            send=send,
+            records=records,
+        )
 
     def log_event(self, kind: LogKind, code: int, value: float) -> tuple[int, bytes]:
         """A ``LogEvent`` frame for the recording (never sent on the bus)."""

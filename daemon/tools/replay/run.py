@@ -745,7 +745,7 @@ class _Replay:
         core = self.core
         if status_due is not None:
             # Mid-drive the schedule's phase is unknown: status where the log has status.
-            core.state.next_status_us = t_us if status_due else t_us + 1
+            core.schedule_status(t_us if status_due else t_us + 1)
         tf = core.run_tick(t_us, bus_ok=bus_ok, shutdown=self.shutdown)
         out = tf.output
         res.ticks += 1

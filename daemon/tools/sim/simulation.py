@@ -435,7 +435,7 @@ class Simulation:
             self._open_stop(StopRecord(cause, t_us, tr.v_mps, deadline_s * 1000.0))
             return
         st = self.core.state.gate
-        limits = self.core.state._limits or self.cfg.limits
+        limits = self.core.state.cache.limits or self.cfg.limits
         deadline_s = stop_deadline_s(
             st.command.v_mps,
             limits,
