@@ -1,0 +1,357 @@
+"""The tick's contract, one test per stage of its pipeline (``daemon.core.tick``).
+
+A newcomer's map: ingest (start-up waits for every input), monitor (a stale input raises its
+row's fault, an E2E burst is told from silence, a stalled wheel brakes), latch (a latching
+fault stops the chair and needs a neutral stick to clear; a degrading one drives on and clears
+by itself), command (buttons, reloads within n's declared range, NaN), status (10 Hz), and the
+tables the monitors are declared in. Pure tick, simulated time, a chair that follows its command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass
+
+import pytest
+
+from daemon.config.settings import load_config
+from daemon.core.controller import ControllerParams
+from daemon.core.faults import LATCHING, TABLE, Fault
+from daemon.core.frames import BUTTON_ASSIST_TOGGLE, Decoded, Rejected, RejectReason
+from daemon.core.monitors import FRESHNESS, MONITORS, Freshness, NeverHeard
+from daemon.core.params import spec_of
+from daemon.core.sections import Timing
+from daemon.core.tick import (
+    N_RANGE,
+    Mode,
+    Reload,
+    Settings,
+    TickInputs,
+    TickOutput,
+    initial_state,
+    tick,
+)
+
+TICK_US = 10_000
+FRAME_LEAD_US = 5_000  # frames arrive between ticks, this long before the next one
+ALL = frozenset({"Joystick", "WheelEncoders", "WheelSpeeds", "ImuGyro", "ImuAccel", "ChairStatus"})
+
+
+def _settings() -> Settings:
+    return load_config().tick_settings()
+
+
+@dataclass
+class Chair:
+    """A chair whose wheels follow the last command at once, and its sensors."""
+
+    settings: Settings
+    now_us: int = 1_000_000
+    left_rad: float = 0.0
+    right_rad: float = 0.0
+    left_radps: float = 0.0
+    right_radps: float = 0.0
+    stall_left: bool = False
+    forward: float = 0.0
+    buttons: int = 0
+    battery: float = 80.0
+    safe_state: bool = False
+    frozen_accel: bool = False
+    ticks: int = 0
+
+    def __post_init__(self) -> None:
+        self.state = initial_state(self.settings)
+
+    def frames(self, present: frozenset[str]) -> list[Decoded | Rejected]:
+        t, k = self.now_us - FRAME_LEAD_US, self.ticks
+        noise = 0.001 * (k % 7)  # a real sensor never repeats all three axes
+        a = 0.0 if self.frozen_accel else noise
+        values: dict[str, dict[str, float]] = {
+            "Joystick": {"Forward": self.forward, "Side": 0.0, "Buttons": float(self.buttons)},
+            "WheelEncoders": {  # wheel angles modulo 2 pi, as on the bus
+                "LeftAngle": math.remainder(self.left_rad, math.tau),
+                "RightAngle": math.remainder(self.right_rad, math.tau),
+            },
+            "WheelSpeeds": {"LeftSpeed": self.left_radps, "RightSpeed": self.right_radps},
+            "ImuGyro": {"GyroX": noise, "GyroY": -noise, "GyroZ": 0.0},
+            "ImuAccel": {"AccelX": a, "AccelY": -a, "AccelZ": 9.81 - a},
+            "ChairStatus": {
+                "SafeState": 1.0 if self.safe_state else 0.0,
+                "BatteryPercent": self.battery,
+            },
+        }
+        return [Decoded(name, 0, t, values[name], k % 16) for name in sorted(present)]
+
+    def step(
+        self,
+        present: frozenset[str] = ALL,
+        *,
+        extra: tuple[Decoded | Rejected, ...] = (),
+        reload: Reload | None = None,
+        shutdown: bool = False,
+    ) -> TickOutput:
+        events = [*self.frames(present), *extra]
+        out = tick(
+            self.state, TickInputs(events=events, reload=reload, shutdown=shutdown), self.now_us
+        )
+        # The wheels follow the command sent (the stalled one stands still).
+        self.left_radps = 0.0 if self.stall_left else out.left_radps
+        self.right_radps = out.right_radps
+        self.left_rad += self.left_radps * TICK_US / 1e6
+        self.right_rad += self.right_radps * TICK_US / 1e6
+        self.now_us += TICK_US
+        self.ticks += 1
+        return out
+
+    def run(self, n: int, present: frozenset[str] = ALL) -> list[TickOutput]:
+        return [self.step(present) for _ in range(n)]
+
+
+def _armed() -> Chair:
+    """A chair past start-up: every input in, stick neutral."""
+    chair = Chair(_settings())
+    chair.run(20)
+    assert not chair.state.latched
+    return chair
+
+
+def _driving(forward: float = 0.5) -> Chair:
+    chair = _armed()
+    chair.forward = forward
+    outs = chair.run(100)
+    assert outs[-1].enable and outs[-1].left_radps > 0.5
+    return chair
+
+
+def _bits(out: TickOutput) -> frozenset[Fault]:
+    return frozenset(f for f in Fault if out.fault_bits & f.mask)
+
+
+# ----------------------------------------------------------------------------- 1. ingest
+
+
+def test_start_up_waits_for_every_input_and_a_neutral_stick() -> None:
+    chair = Chair(_settings())
+    outs = chair.run(20, ALL - {"ChairStatus"})
+    assert all(o.mode is Mode.WAITING_NEUTRAL and not o.enable for o in outs)
+    assert all(Fault.STARTUP_NOT_NEUTRAL in _bits(o) for o in outs)
+    out = chair.step()
+    assert Fault.STARTUP_NOT_NEUTRAL in out.cleared
+    assert out.mode is Mode.ASSIST  # n = 2 by default, assist on at start
+
+
+def test_start_up_with_the_stick_deflected_holds_until_it_is_neutral() -> None:
+    chair = Chair(_settings())
+    chair.forward = 0.6
+    outs = chair.run(50)
+    assert all(not o.enable and o.left_radps == 0.0 for o in outs)
+    chair.forward = 0.0
+    assert Fault.STARTUP_NOT_NEUTRAL in chair.step().cleared
+
+
+# ---------------------------------------------------------------------------- 3. monitor
+
+
+@pytest.mark.parametrize("row", FRESHNESS, ids=lambda r: r.message)
+def test_a_stale_input_raises_its_rows_fault_after_its_timeout(row: Freshness) -> None:
+    chair = _driving()
+    timeout_ticks = round(row.timeout_ms(chair.settings.timing) * 1e3 / TICK_US)
+    silent = ALL - {row.message}
+    before = chair.run(timeout_ticks - 1, silent)
+    assert all(row.fault not in _bits(o) for o in before)
+    after = chair.run(3, silent)
+    assert row.fault in _bits(after[-1])
+    assert row.fault in {f for o in after for f in o.raised}
+    if row.fault in LATCHING:
+        assert after[-1].stopping and after[-1].mode is Mode.STOPPING
+    else:
+        assert after[-1].enable and not after[-1].stopping
+
+
+@pytest.mark.parametrize(
+    ("message", "fault"), [("ImuAccel", Fault.ACCEL_STALE), ("ImuGyro", Fault.IMU_STALE)]
+)
+def test_an_imu_never_heard_from_is_stale_after_its_timeout(message: str, fault: Fault) -> None:
+    """The IMU's staleness only degrades: never heard from, it is stale once its timeout has
+    passed since start-up (else its judgement would be undone with no bit to say so)."""
+    row = next(r for r in FRESHNESS if r.message == message)
+    assert row.fault is fault and row.never_heard is NeverHeard.STALE
+    chair = Chair(_settings())
+    outs = chair.run(20, ALL - {message})
+    assert fault in _bits(outs[-1])
+    assert fault not in _bits(outs[0])
+
+
+def _bad(name: str, t_us: int, reason: RejectReason = RejectReason.BAD_CRC) -> Rejected:
+    return Rejected(reason, 0, t_us, "", name)
+
+
+def test_rejected_stick_frames_while_fresh_are_an_e2e_burst_not_silence() -> None:
+    chair = _driving()
+    silent = ALL - {"Joystick"}
+    outs = [
+        chair.step(silent, extra=(_bad("Joystick", chair.now_us - FRAME_LEAD_US),))
+        for _ in range(15)
+    ]
+    assert Fault.JOYSTICK_E2E_BURST in _bits(outs[-1])
+    assert Fault.JOYSTICK_STALE not in _bits(outs[-1])
+    assert Fault.FRAMES_REJECTED in _bits(outs[-1])
+
+
+def test_a_stick_silent_for_disagreeing_channels_is_the_mismatch_alone() -> None:
+    chair = _driving()
+    silent = ALL - {"Joystick"}
+    mismatch = RejectReason.CHANNEL_MISMATCH
+    outs = [
+        chair.step(silent, extra=(_bad("Joystick", chair.now_us - FRAME_LEAD_US, mismatch),))
+        for _ in range(15)
+    ]
+    bits = _bits(outs[-1])
+    assert Fault.JOYSTICK_MISMATCH in bits
+    assert not bits & {Fault.JOYSTICK_STALE, Fault.JOYSTICK_E2E_BURST}
+
+
+def test_a_stalled_wheel_brakes_at_once() -> None:
+    chair = _driving()
+    chair.stall_left = True
+    for _ in range(30):
+        out = chair.step()
+        if Fault.YAW_RATE_MISMATCH in out.raised:
+            break
+    else:
+        pytest.fail("a stalled wheel raised no YAW_RATE_MISMATCH in 300 ms")
+    assert TABLE[Fault.YAW_RATE_MISMATCH].stop.value == "brake"
+    assert not out.enable and out.left_radps == 0.0 and out.right_radps == 0.0
+
+
+def test_a_frozen_accelerometer_is_stuck_after_its_window() -> None:
+    chair = _armed()
+    chair.frozen_accel = True
+    window = round(chair.settings.monitor.accel_stuck_ms * 1e3 / TICK_US)
+    outs = chair.run(window + 3)
+    assert all(Fault.ACCEL_STUCK not in _bits(o) for o in outs[: window - 1])
+    assert Fault.ACCEL_STUCK in _bits(outs[-1]) and outs[-1].mode is Mode.ASSIST  # degrading
+    chair.frozen_accel = False
+    assert Fault.ACCEL_STUCK in chair.step().cleared
+
+
+def test_nan_from_the_stick_latches_non_finite() -> None:
+    chair = _driving()
+    chair.forward = math.nan
+    out = chair.step()
+    assert Fault.NON_FINITE in out.raised
+    assert out.stopping
+
+
+# ------------------------------------------------------------------------------ 4. latch
+
+
+def test_a_latching_fault_stops_and_clears_only_on_a_neutral_stick() -> None:
+    chair = _driving()
+    chair.safe_state = True
+    out = chair.step()
+    assert Fault.CHAIR_SAFE_STATE in out.raised and out.stopping
+    chair.safe_state = False
+    outs = chair.run(200)  # cause gone, stick still deflected: still latched, at rest
+    assert all(Fault.CHAIR_SAFE_STATE in _bits(o) for o in outs)
+    assert outs[-1].mode is Mode.FAULT and not outs[-1].enable
+    chair.forward = 0.0
+    assert Fault.CHAIR_SAFE_STATE in chair.step().cleared
+    assert not chair.state.latched
+
+
+def test_a_degrading_fault_drives_on_slower_and_clears_by_itself() -> None:
+    chair, full = _driving(forward=1.0), _driving(forward=1.0)
+    chair.battery = 10.0
+    out = chair.step()
+    assert Fault.LOW_BATTERY in out.raised
+    outs = chair.run(300)
+    assert all(o.enable for o in outs)
+    s = chair.settings
+    slow = s.profiles.levels[s.profiles.low_battery].speed_scale * s.limits.max_forward_mps
+    assert outs[-1].command.v_mps <= slow + 1e-9
+    assert full.run(301)[-1].command.v_mps > slow + 0.1  # the normal profile's is faster
+    chair.battery = 80.0
+    assert Fault.LOW_BATTERY in chair.step().cleared
+
+
+# ---------------------------------------------------------------------------- 5. command
+
+
+def test_the_assist_button_acts_on_its_rising_edge_only() -> None:
+    chair = _armed()
+    assert chair.step().mode is Mode.ASSIST
+    chair.buttons = BUTTON_ASSIST_TOGGLE
+    outs = chair.run(10)  # held: one toggle
+    assert [o.mode for o in outs] == [Mode.USER_ONLY] * 10
+    chair.buttons = 0
+    chair.step()
+    chair.buttons = BUTTON_ASSIST_TOGGLE
+    assert chair.step().mode is Mode.ASSIST
+
+
+def test_a_button_pressed_during_a_fault_does_not_act_when_it_clears() -> None:
+    chair = _armed()
+    chair.safe_state = True
+    chair.step()
+    chair.buttons = BUTTON_ASSIST_TOGGLE
+    chair.run(5)
+    chair.safe_state = False
+    out = chair.step()
+    assert not chair.state.latched and out.mode is Mode.ASSIST
+
+
+def test_a_reload_sets_n_only_within_its_declared_range() -> None:
+    declared = spec_of(next(f for f in dataclasses.fields(ControllerParams) if f.name == "n"))
+    assert declared is not None and (declared.lo, declared.hi) == N_RANGE
+    lo, hi = N_RANGE
+    chair = _armed()
+    assert chair.step(reload=Reload(n=hi)).n == hi
+    for bad in (hi + 0.1, lo - 0.1, math.nan, math.inf):
+        assert chair.step(reload=Reload(n=bad)).n == hi
+    assert chair.step(reload=Reload(n=lo)).mode is Mode.USER_ONLY  # n = 1: the user alone
+
+
+def test_a_shutdown_stops_the_chair_and_says_when_it_is_done() -> None:
+    chair = _driving()
+    outs = [chair.step(shutdown=True) for _ in range(300)]
+    assert all(o.stopping for o in outs)
+    assert outs[-1].shutdown_done and not outs[-1].enable
+    assert not outs[0].shutdown_done
+
+
+# ----------------------------------------------------------------------------- 7. status
+
+
+def test_status_is_due_at_status_hz() -> None:
+    chair = _armed()
+    outs = chair.run(100)
+    due = [i for i, o in enumerate(outs) if o.status_due]
+    per_tick = round(chair.settings.timing.tick_hz / chair.settings.timing.status_hz)
+    assert len(due) == 10
+    assert all(b - a == per_tick for a, b in itertools.pairwise(due))
+
+
+def test_the_same_inputs_give_the_same_outputs() -> None:
+    a, b = _driving(), _driving()
+    assert a.run(50) == b.run(50)
+
+
+# ------------------------------------------------------------------------------ the tables
+
+
+def test_every_fault_but_non_finite_is_raised_by_exactly_one_monitor() -> None:
+    raised = [f for row in MONITORS for f in row.raises]
+    assert len(raised) == len(set(raised))
+    assert set(raised) == set(Fault) - {Fault.NON_FINITE}
+
+
+def test_every_freshness_row_names_a_timing_parameter_and_its_faults() -> None:
+    timing = {f.name for f in dataclasses.fields(Timing)}
+    for row in FRESHNESS:
+        assert row.timeout in timing and row.timeout.endswith("_timeout_ms")
+        assert row.message in TABLE[row.fault].meaning or row.fault is Fault.IMU_STALE
+        if row.masked_by is not None:
+            assert row.masked_by not in (row.fault, row.burst)
