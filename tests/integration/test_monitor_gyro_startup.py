@@ -10,7 +10,7 @@ Closed loop on the simulated WHILL, simulated time.
 
 from __future__ import annotations
 
-from test_monitor_accel import STRAIGHT, AccelDrive, FrameLog, Hook, accel_drive
+from drives import STRAIGHT, AccelDrive, FrameLog, Hook, accel_drive
 
 from daemon.config.settings import load_config
 from daemon.core.faults import Fault
