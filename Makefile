@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test lint typecheck
+.PHONY: setup demo test lint typecheck check docs
 
 $(BIN)/wheelassist: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -26,3 +26,12 @@ typecheck: setup
 test: setup lint typecheck
 	bash tests/uml/ensure-uml.sh
 	$(BIN)/pytest -q
+
+# The fast tier: lint, types and the unit tests of every package (under two minutes).
+check: setup lint typecheck
+	$(BIN)/pytest -q -m "not integration and not system"
+
+# Every generated document (docs/faults.md, docs/fault-matrix.md, the blocks of docs/safety.md,
+# config/default.yaml): runs the fault-injection matrix and the short soak, minutes.
+docs: setup
+	$(BIN)/python -m daemon.tools.docs

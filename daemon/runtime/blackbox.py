@@ -720,6 +720,11 @@ class BlackBoxRecorder(Recorder):
         return self._started.wait(timeout_s)
 
     @property
+    def queued(self) -> int:
+        """Entries (frames and gap markers) waiting for the writer thread."""
+        return len(self._queue)
+
+    @property
     def finished(self) -> bool:
         """``close()`` has run and the writer ended: everything recorded is in a finished file,
         marked as a gap, or counted (False while a stalled disk still holds the writer)."""

@@ -23,7 +23,7 @@ def _problems(*overrides: str) -> list[str]:
 
 def test_shipped_default_is_generated_and_loads_to_the_declared_defaults() -> None:
     assert DEFAULT_CONFIG_PATH.read_text() == default_yaml(), (
-        "config/default.yaml is stale: regenerate with python -m daemon.config.settings"
+        "config/default.yaml is stale: run `make docs`"
     )
     assert load_config(DEFAULT_CONFIG_PATH) == Config()
 
