@@ -3,7 +3,8 @@
 ``tests/integration/`` is marked ``integration`` (several layers together, on simulated time)
 and ``tests/system/`` ``system`` (UML guests, systemd, soaks); every other folder is the unit
 tier of one package. ``uml`` (needs a User-Mode-Linux guest) and ``soak`` (opt-in) are set by
-the tests themselves. ``make check`` runs ``-m "not integration and not system"``.
+the tests themselves; a ``uml`` test is of the system tier wherever it is, so it is marked
+``system`` as well. ``make check`` runs ``-m "not integration and not system"``.
 """
 
 from __future__ import annotations
@@ -25,3 +26,5 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
         mark = TIERS.get(folder)
         if mark is not None:
             item.add_marker(mark)
+        elif item.get_closest_marker("uml") is not None:
+            item.add_marker(pytest.mark.system)

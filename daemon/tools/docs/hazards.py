@@ -182,7 +182,7 @@ HAZARDS = (
         (
             "integration/test_fault_matrix.py::test_fault_case",
             "integration/test_hil_sim.py::test_start_with_deflected_stick_nothing_moves",
-            "runtime/test_service_realtime.py::test_service_starts_with_deflected_stick_and_nothing_moves",
+            "integration/test_service_realtime.py::test_service_starts_with_deflected_stick_and_nothing_moves",
         ),
         "control signal at switch-on (no motion while the control is deflected at switch-on)",
     ),
