@@ -27,7 +27,7 @@ test: setup lint typecheck
 	bash tests/uml/ensure-uml.sh
 	$(BIN)/pytest -q
 
-# The fast tier: lint, types and the unit tests of every package (under two minutes).
+# The fast tier: lint, types and the unit tests of every package (no integration, system or UML tests).
 check: setup lint typecheck
 	$(BIN)/pytest -q -m "not integration and not system"
 
