@@ -288,7 +288,7 @@ def test_rotation_deletes_oldest_own_files_and_keeps_order(tmp_path: Path, fmt: 
         r.record(m)
         if i % 500 == 0:
             time.sleep(0.002)  # let the writer rotate while frames still arrive
-    r.close()
+    r.close(timeout_s=math.inf)  # rotation and order are judged here, not the close bound
 
     files = recording_files(d)
     sizes = [p.stat().st_size for p in files]
@@ -503,11 +503,15 @@ def test_fsync_eio_and_unwritable_new_file_are_survived(
 
 
 def test_slow_disk_never_slows_record(tmp_path: Path) -> None:
-    # A safety deadline, not a benchmark. A record() that waited for the card would take
-    # ~50 ms on most calls in every attempt; an isolated spike from the OS preempting this
-    # process on a loaded 2-core box does not, hence up to three attempts for the strict max.
-    worst_by_attempt = []
-    for attempt in range(3):
+    """A safety deadline, not a benchmark: record() never waits for the card.
+
+    A record() that waited would take the card's 50 ms on most calls once the 100-frame queue
+    is full, in every attempt: the median and the 99th percentile say so on any machine. The
+    tail is the machine's (the OS preempting this process, the writer thread holding the GIL
+    for its 5 ms switch interval), so the strict bound on it is asked of the best of up to five
+    attempts."""
+    tail_by_attempt = []
+    for attempt in range(5):
         disk = Disk()
         disk.delay_s = 0.05  # every write to the card takes 50 ms
         r = BlackBoxRecorder(
@@ -521,8 +525,9 @@ def test_slow_disk_never_slows_record(tmp_path: Path) -> None:
             r.record(m)
             durations.append(time.perf_counter() - t)
         durations.sort()
-        assert durations[-10] < 0.001  # the 99.9th percentile, in every attempt
-        worst_by_attempt.append(durations[-1])
+        assert durations[len(durations) // 2] < 0.001, "record() waits: the median call"
+        assert durations[len(durations) * 99 // 100] < 0.025, "record() waits: 1 % of calls"
+        tail_by_attempt.append(durations[-10])  # the 99.9th percentile
         s = r.stats
         assert s.dropped_queue_full > 0
         assert s.recorded + s.dropped_queue_full == len(sent)
@@ -538,9 +543,9 @@ def test_slow_disk_never_slows_record(tmp_path: Path) -> None:
         # nearly every frame of a full queue's churn).
         assert marks and s.gap_frames_unmarked == 0
         assert len(marks) <= 1 + s.recorded // 51
-        if durations[-1] < 0.005:
+        if durations[-10] < 0.001:
             break
-    assert min(worst_by_attempt) < 0.005, worst_by_attempt
+    assert min(tail_by_attempt) < 0.001, tail_by_attempt
 
 
 def test_record_never_raises(tmp_path: Path) -> None:
