@@ -165,14 +165,12 @@ def test_the_controller_shim_imports_the_core_controller_only() -> None:
     assert imported == {"daemon.core.controller"}
 
 
-def test_the_checker_contract_names_the_safety_split() -> None:
-    """The contract is written for ``daemon.core.*.checker`` and ``.gate``; once the envelope is
-    a package, both modules must be there for it to judge anything."""
+def test_the_checker_contract_names_modules_that_exist() -> None:
+    """A forbidden contract on modules that do not exist judges nothing: every module it names
+    must be a file of the envelope's package."""
     safety = ROOT / "daemon" / "core" / "safety"
-    if not safety.is_dir():
-        assert (ROOT / "daemon" / "core" / "safety.py").is_file()
-        return
-    assert (safety / "checker.py").is_file() and (safety / "gate.py").is_file()
+    for name in ("checker", "gate", "axis", "prepared"):
+        assert (safety / f"{name}.py").is_file(), name
 
 
 # ------------------------------------------------------------------ deliberate violations fail
@@ -206,17 +204,25 @@ def test_a_tool_imported_below_the_cli_breaks_the_contract(tmp_path: Path) -> No
 
 
 def test_the_checker_importing_the_gate_breaks_the_contract(tmp_path: Path) -> None:
+    """Through a helper too: the checker importing a new module that imports the gate."""
     tree = copy_tree(tmp_path)
-    split = tree / "daemon/core/probe"  # any package of the core with a checker and a gate
-    split.mkdir()
-    (split / "__init__.py").write_text("")
-    (split / "gate.py").write_text("")
-    (split / "helper.py").write_text("from daemon.core.probe import gate  # noqa\n")
-    (split / "checker.py").write_text("from daemon.core.probe import helper  # noqa\n")
+    safety = tree / "daemon/core/safety"
+    (safety / "helper.py").write_text("from daemon.core.safety import gate  # noqa\n")
+    append(safety / "checker.py", ["def _late() -> None:", "    import daemon.core.safety.helper"])
     result = run_contract(tree)
     assert result.returncode != 0
     assert "The safety checker never imports the gate BROKEN" in result.stdout
-    assert "daemon.core.probe.checker -> daemon.core.probe.helper" in result.stdout
+    assert "daemon.core.safety.checker -> daemon.core.safety.helper" in result.stdout
+
+
+def test_the_checker_importing_the_gates_axis_step_breaks_the_contract(tmp_path: Path) -> None:
+    tree = copy_tree(tmp_path)
+    append(
+        tree / "daemon/core/safety/checker.py", ["from daemon.core.safety.axis import axis_step"]
+    )
+    result = run_contract(tree)
+    assert result.returncode != 0
+    assert "The safety checker never imports the gate BROKEN" in result.stdout
 
 
 def test_an_import_cycle_breaks_the_contract(tmp_path: Path) -> None:
