@@ -33,7 +33,7 @@ test: setup lint typecheck
 
 # The fast tier: lint, types and the unit tests of every package (no integration, system or UML tests).
 check: setup lint typecheck
-	$(BIN)/pytest -q -m "not integration and not system"
+	$(BIN)/pytest -q -n auto -m "not integration and not system"
 
 # Every generated document (docs/faults.md, docs/fault-matrix.md, the blocks of docs/safety.md,
 # config/default.yaml): runs the fault-injection matrix and the short soak, minutes.

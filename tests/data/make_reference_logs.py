@@ -1,4 +1,4 @@
-"""Regenerate the reference logs that ``tests/test_replay.py`` replays with ``--compare``.
+"""Regenerate the reference logs that ``tests/integration/test_replay.py`` replays (``--compare``).
 
     .venv/bin/python tests/data/make_reference_logs.py
 

@@ -1,7 +1,7 @@
 """The black-box recorder: round trip, rotation and bound, flush, failing and slow disks, close.
 
 Where frames are lost the recording holds RECORDING_GAP markers (``gaps`` below checks them
-wherever a test loses frames; tests/runtime/test_recording_gap.py tests them one cause at a
+wherever a test loses frames; tests/integration/test_recording_gap.py tests them one cause at a
 time)."""
 
 from __future__ import annotations

@@ -49,6 +49,7 @@ def _run(route_file: Path, out: Path, *extra: str) -> int:
     return main([*argv, "--seed-offset", "5", "--out", str(out), *extra])
 
 
+@pytest.mark.integration  # a whole evaluation: drives, metrics, tables, plots
 def test_end_to_end_no_plots(
     route_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -77,6 +78,7 @@ def test_end_to_end_no_plots(
     assert "6 km/h" in capsys.readouterr().out  # it says that it lifted the limits
 
 
+@pytest.mark.integration  # a whole evaluation: drives, metrics, tables, plots
 def test_end_to_end_with_plots(route_file: Path, tmp_path: Path) -> None:
     out = tmp_path / "ev"
     assert _run(route_file, out) == ExitCode.OK
