@@ -2,44 +2,13 @@
 damage.
 
 Replay is the project's regression oracle, so reading a log must never hide what it skipped.
-
-Paths. Only a regular file (or a gzipped one) of a known suffix is opened, or a directory of
-them: a device (``/dev/zero``), a FIFO or a socket is refused before it is opened (opening a
-FIFO would block, a device never ends), as is a directory with no log file.
-
-Bounds. No record is read unbounded: a text line is at most ``MAX_LINE_BYTES`` (a longer one is
-a damaged record, skipped in bounded chunks), a BLF object at most ``MAX_BLF_OBJECT_BYTES``
-and a decompressed BLF container at most ``MAX_BLF_CONTAINER_BYTES``; a BLF header is checked
-for its ``LOGG`` signature and a sane size before python-can reads it.
-
-Damage. A record that cannot be parsed where more records follow is *damaged*; one at the very
-end of a file is the file's *tear* (a power loss: the file ends there, as before). A damaged
-record is reported (``Damage``: file, line or byte offset, reason) and reading resynchronises:
-
-- .csv, .asc, .log (line based): at the next line. python-can's reader is restarted after the
-  bad line with the file's header lines again in front of it (CSV's column line; ASC's
-  header up to the first frame). ASC's reader skips lines it does not understand without a
-  word; a skipped line that is none of the header, comment, trigger-block, "Start of
-  measurement" or event lines an ASC writer writes is reported as damaged too.
-- .blf: an outer object whose signature is not ``LOBJ`` or whose size is impossible is skipped
-  by scanning for the next ``LOBJ``; a container that does not decompress, or whose inner
-  objects do not parse, loses its remaining frames and reading goes on at the next container.
-
-A file is *not resynchronisable* (``unresynced``; ``--compare`` then fails) when
-``MAX_BAD_RUN`` damaged records follow one another, when more than ``MAX_DAMAGE_PER_FILE`` are
-found, when a BLF damage has no ``LOBJ`` after it, or in a format without resynchronisation
-(.trc, .mf4) at a damaged record that is not its last.
-
-Directories. A directory is one recording. If it holds black-box files
-(``daemon.runtime.blackbox_names.NAME_RE``), they are its recording in name order (sessions by their
-start time,
-files of a session by sequence); where a file does not continue the one before it (a new session, or
-files the recorder deleted to make room: it keeps the newest, and files holding a stop longer), the
-state is unknown there, as at a gap, and the clock may start again lower (``FilePlan.time_resets``,
-``FilePlan.missing``); any other log file there is *foreign*. Otherwise its log files are ordered by
-the time of their first frame. A file that holds none of the daemon's own frames within its first
-``PEEK_FRAMES`` is not a wheelassist recording and is foreign too. Foreign files are reported and
-not replayed; ``--compare`` fails on them (``daemon.tools.replay.result``).
+Guarantees: only a regular file (or a gzipped one) of a known suffix, or a directory of them, is
+opened (a device, FIFO or socket is refused first); no record is read unbounded
+(``MAX_LINE_BYTES``, ``MAX_BLF_OBJECT_BYTES``, ``MAX_BLF_CONTAINER_BYTES``); every damaged
+record is reported (``Damage``) and reading resynchronises where the format allows, a file that
+cannot be resynchronised is marked ``unresynced``; a directory is one recording, its black-box
+files in name order with each discontinuity (new session, deleted files) marked, and every
+other file in it reported as foreign. The rules in full: docs/replay.md, "Reading".
 """
 
 from __future__ import annotations
