@@ -18,6 +18,7 @@ deflection always lies within the unit circle.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -25,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from daemon.core.params import param
+from daemon.core.params import param, spec_of
 from daemon.tools.sim.routes import (
     LetGo,
     Route,
@@ -106,6 +107,11 @@ class HumanDriverParams:
     min_plan_speed_mps: float = param(
         0.4, unit="m/s", lo=0.05, hi=3.0, doc="slowest speed the driver plans anywhere"
     )
+    plans_speed: bool = param(
+        True,
+        doc="the driver plans a speed along the route and reads it ahead (preview: slows "
+        "before a bend); False: plans nothing and cruises at cruise_fraction of v_m",
+    )
     speed_preview_s: float = param(
         0.8, unit="s", lo=0.0, hi=5.0, doc="the speed plan is read this far ahead of the driver"
     )
@@ -124,6 +130,67 @@ class HumanDriverParams:
     start_delay_s: float = start_delay_param()
     release_after_s: float = release_after_param()
     release_s: float = release_param()
+    tremor_amplitude: float = param(
+        0.0,
+        lo=0.0,
+        hi=0.5,
+        doc="amplitude of the hand's rhythmic tremor on each stick axis (share of full "
+        "deflection), added after the neuromuscular lag; 0: none",
+    )
+    tremor_hz: float = param(
+        5.0, unit="Hz", lo=1.0, hi=15.0, doc="frequency of the rhythmic tremor"
+    )
+    lets_go_for_trouble: bool = param(
+        False,
+        doc="the driver lets go when the chair is not where they want it (heading or "
+        "lateral error beyond their tolerance), waits reaim_s, re-aims and pushes again",
+    )
+    trouble_heading_rad: float = param(
+        0.8,
+        unit="rad",
+        lo=0.05,
+        hi=math.pi,
+        doc="bearing to the aim point beyond which the driver lets go (lets_go_for_trouble)",
+    )
+    trouble_lateral_m: float = param(
+        0.6,
+        unit="m",
+        lo=0.02,
+        hi=10.0,
+        doc="distance off the route beyond which the driver lets go (lets_go_for_trouble)",
+    )
+    reaim_s: float = param(
+        1.5,
+        unit="s",
+        lo=0.1,
+        hi=10.0,
+        doc="after a let-go for steering trouble the stick stays neutral this long (the "
+        "chair makes its controlled stop) before the driver re-aims and pushes again",
+    )
+
+
+def param_problems(params: HumanDriverParams) -> list[str]:
+    """Every field of ``params`` outside its declared range or of the wrong type, named."""
+    problems: list[str] = []
+    for field in dataclasses.fields(params):
+        value = getattr(params, field.name)
+        spec = spec_of(field)
+        if isinstance(field.default, bool):
+            if not isinstance(value, bool):
+                problems.append(f"{field.name}: expected true or false, got {value!r}")
+            continue
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            problems.append(f"{field.name}: expected a number, got {value!r}")
+            continue
+        if not math.isfinite(value):
+            problems.append(f"{field.name}: {value!r} is not finite")
+            continue
+        if spec is None:
+            continue
+        if (spec.lo is not None and value < spec.lo) or (spec.hi is not None and value > spec.hi):
+            unit = f" {spec.unit}" if spec.unit else ""
+            problems.append(f"{field.name}: {value:g}{unit} outside [{spec.lo}, {spec.hi}]")
+    return problems
 
 
 @dataclass(frozen=True, slots=True)
@@ -187,6 +254,9 @@ class HumanDriver:
         rng: np.random.Generator | None = None,
     ) -> None:
         self._p = params if params is not None else HumanDriverParams()
+        problems = param_problems(self._p)
+        if problems:
+            raise ValueError("invalid driver parameters: " + "; ".join(problems))
         self._plan = RoutePlan(route, self._p)
         self._route = RouteProgress(self._plan, self._p)
         self._hand = LetGo(self._p)
@@ -195,6 +265,15 @@ class HumanDriver:
         self._stick = [0.0, 0.0]  # (forward, side) as the hand holds it
         self._noise = [0.0, 0.0]
         self._last_t_us: int | None = None
+        self._tremor_phase_rad = (0.0, 0.0)
+        if self._p.tremor_amplitude > 0.0:  # drawn only then: a driver without keeps its stream
+            phases = self._rng.uniform(0.0, 2.0 * math.pi, 2)
+            self._tremor_phase_rad = (float(phases[0]), float(phases[1]))
+        self._trouble_armed = False  # judged only once the chair was where the driver wants it
+        self._bearing_rad = 0.0  # to the aim point, as last seen
+        self._lateral_m = 0.0  # off the route, as last seen
+        self.trouble_releases = 0
+        """How many times the driver let go for steering trouble (``lets_go_for_trouble``)."""
         self.perceived_speed_mps = 0.0
         self.intended = (0.0, 0.0)
 
@@ -265,13 +344,40 @@ class HumanDriver:
         speed = max(0.0, speed_mps)
         look_m = p.lookahead_base_m + p.lookahead_time_s * speed
         bearing = route.bearing_rad(seen.x_m, seen.y_m, seen.psi_rad, look_m)
+        self._bearing_rad = bearing
+        self._lateral_m = route.lateral_m(seen.x_m, seen.y_m)
         gain = p.side_per_rad * (1.0 + p.overcorrection_per_mps * speed)
         side = -gain * bearing
-        v_plan = plan.planned_speed_mps(route.progress_m + p.speed_preview_s * speed)
+        if p.plans_speed:
+            v_plan = plan.planned_speed_mps(route.progress_m + p.speed_preview_s * speed)
+        else:
+            v_plan = p.cruise_fraction * p.v_m_mps
         forward = v_plan / p.v_m_mps + p.speed_gain_per_mps * (v_plan - speed_mps)
         forward = min(1.0, max(0.0, forward))
         forward *= max(0.0, 1.0 - abs(bearing) / p.stop_bearing_rad)
         return forward, side
+
+    def _in_trouble(self) -> bool:
+        """True when the driver gives up on the chair's course this instant (module doc).
+
+        The tolerances are judged on what the driver last saw: the bearing to the aim point
+        and the distance off the route. After a let-go the driver re-aims from where the
+        chair stopped, which is usually outside a tolerance; they judge again only once the
+        chair is back within both (hysteresis), so one bad corner is one let-go.
+        """
+        p = self._p
+        if not p.lets_go_for_trouble or self._route.finished:
+            return False
+        beyond = abs(self._bearing_rad) > p.trouble_heading_rad or (
+            self._lateral_m > p.trouble_lateral_m
+        )
+        if not self._trouble_armed:
+            self._trouble_armed = not beyond
+            return False
+        if beyond:
+            self._trouble_armed = False
+            return True
+        return False
 
     def _driving(self, t_us: int, speed_mps: float, yaw_rate_radps: float) -> bool:
         """False while the driver holds neutral (``LetGo``); a finished driver has nothing
@@ -292,13 +398,13 @@ class HumanDriver:
             seen, speed, yaw_rate = perceived
         self.perceived_speed_mps = speed
         if not self._driving(t_us, speed, yaw_rate):
-            # A released stick springs back to centre at once; the hand is off it (no tremor).
-            self._stick = [0.0, 0.0]
-            self._noise = [0.0, 0.0]
-            self.intended = (0.0, 0.0)
-            return NEUTRAL_SAMPLE
+            return self._released()
         if seen is not None:
             self.intended = self._intent(seen, speed)
+            if self._in_trouble():
+                self._hand.let_go(t_us, self._p.reaim_s)
+                self.trouble_releases += 1
+                return self._released()
         if self._route.finished:
             self._stick = [0.0, 0.0]
             return NEUTRAL_SAMPLE
@@ -317,9 +423,32 @@ class HumanDriver:
         follow = 1.0 - math.exp(-dt_s / p.stick_lag_s)
         for k in range(2):
             self._stick[k] += (target[k] - self._stick[k]) * follow
-        forward = min(1.0, max(-1.0, self._stick[0]))
-        side = min(1.0, max(-1.0, self._stick[1]))
+        forward, side = self._with_tremor(t_us)
+        forward = min(1.0, max(-1.0, forward))
+        side = min(1.0, max(-1.0, side))
         return JoystickSample(forward, side, 0)
 
+    def _released(self) -> JoystickSample:
+        """A released stick springs back to centre at once; the hand is off it (no tremor)."""
+        self._stick = [0.0, 0.0]
+        self._noise = [0.0, 0.0]
+        self.intended = (0.0, 0.0)
+        return NEUTRAL_SAMPLE
 
-__all__ = ["HumanDriver", "HumanDriverParams", "RoutePlan"]
+    def _with_tremor(self, t_us: int) -> tuple[float, float]:
+        """The stick where the hand holds it: the lagged deflection plus the rhythmic tremor
+        (a sinusoid per axis, seeded phase), kept within the joystick's circular gate."""
+        forward, side = self._stick
+        amplitude = self._p.tremor_amplitude
+        if amplitude <= 0.0:
+            return forward, side
+        omega_t = 2.0 * math.pi * self._p.tremor_hz * t_us * 1e-6
+        forward += amplitude * math.sin(omega_t + self._tremor_phase_rad[0])
+        side += amplitude * math.sin(omega_t + self._tremor_phase_rad[1])
+        radius = math.hypot(forward, side)
+        if radius > 1.0:
+            forward, side = forward / radius, side / radius
+        return forward, side
+
+
+__all__ = ["HumanDriver", "HumanDriverParams", "RoutePlan", "param_problems"]

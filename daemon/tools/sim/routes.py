@@ -88,7 +88,7 @@ class ScriptedJoystick:
 
 # ------------------------------------------------------------------ shared by route users
 #
-# ``RouteFollower`` (below) and ``HumanDriver`` (driver.py) know a route the same way (arc
+# ``RouteFollower`` (below) and ``HumanDriver`` (people.py) know a route the same way (arc
 # length, the point at a length, their own projection on it, when they are done) and take
 # their hand off the stick by the same rule. What they share is here once: the habits as
 # parameter declarations (each user class picks its own default only where the two differ)
@@ -260,6 +260,12 @@ class RouteProgress:
             self.finished = True
         return self.finished
 
+    def lateral_m(self, x_m: float, y_m: float) -> float:
+        """Distance from (x_m, y_m) to the route point at the progress: how far off the route
+        the user sees themselves (the progress is their own projection on it)."""
+        here_x, here_y = self.geometry.point_at(self.progress_m)
+        return math.hypot(x_m - here_x, y_m - here_y)
+
     def bearing_rad(self, x_m: float, y_m: float, psi_rad: float, lookahead_m: float) -> float:
         """Bearing, in (-pi, pi] from the heading psi_rad, of the route point ``lookahead_m``
         beyond the progress (positive: to the left)."""
@@ -285,6 +291,12 @@ class LetGo:
         self._unanswered_since_us: int | None = None
         self._released_until_us = 0
         self.releases = 0
+
+    def let_go(self, t_us: int, hold_s: float) -> None:
+        """The user's own let-go at ``t_us`` (not the chair's silence): the hand is off the
+        stick for ``hold_s``; not counted in ``releases``."""
+        self._released_until_us = max(self._released_until_us, t_us + round(hold_s * 1e6))
+        self._unanswered_since_us = None
 
     def driving(self, t_us: int, *, deflected: bool, moving: bool) -> bool:
         """False while the hand is off the stick. ``deflected``: the user holds the stick off
