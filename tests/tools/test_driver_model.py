@@ -1,68 +1,18 @@
-"""The human-like driver (daemon.tools.sim.people.HumanDriver) in a plain kinematic loop.
-
-The loop is a unicycle with the user-only stick mapping of controller-notes choice 4
-(v = v_max Forward, omega = omega_max (-Side)) and a first-order motor lag, so these tests
-need neither the daemon nor the bus: they check the person, not the chair.
-"""
+"""The human-like driver (daemon.tools.sim.people.HumanDriver) in a plain kinematic loop
+(tests/support/kinematic.py): these tests check the person, not the chair."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
 
 import numpy as np
 import pytest
+from kinematic import FRAME_US, Pose, drive, straight
 
 from daemon.tools.evaluate.metrics import effort_count, path_errors_m
-from daemon.tools.sim.people import HumanDriver, HumanDriverParams, RoutePlan
-from drivers.whill_sim.stick import JoystickSample
-
-FRAME_US = 10_000
-
-
-@dataclass(frozen=True, slots=True)
-class Pose:
-    x_m: float
-    y_m: float
-    psi_rad: float
-
-
-def drive(
-    route: np.ndarray,
-    params: HumanDriverParams,
-    seed: int = 0,
-    *,
-    v_max_mps: float | None = None,
-    omega_max_radps: float = 1.5,
-    motor_tau_s: float = 0.1,
-    duration_s: float = 120.0,
-) -> tuple[np.ndarray, list[JoystickSample], HumanDriver]:
-    """Close the loop; returns (rows t, x, y, psi, v, forward, side), the samples, the driver."""
-    driver = HumanDriver(route, params, np.random.default_rng(seed))
-    v_max = params.v_m_mps if v_max_mps is None else v_max_mps
-    x, y = float(route[0, 0]), float(route[0, 1])
-    psi = math.atan2(route[1, 1] - route[0, 1], route[1, 0] - route[0, 0])
-    v = w = 0.0
-    dt = FRAME_US * 1e-6
-    rows, samples = [], []
-    for k in range(round(duration_s / dt)):
-        t_us = k * FRAME_US
-        s = driver.sample(t_us, Pose(x, y, psi))
-        samples.append(s)
-        rows.append((t_us * 1e-6, x, y, psi, v, s.forward, s.side))
-        if driver.finished and abs(v) < 1e-3:
-            break
-        follow = 1.0 - math.exp(-dt / motor_tau_s)
-        v += (v_max * s.forward - v) * follow
-        w += (omega_max_radps * -s.side - w) * follow
-        x += v * math.cos(psi) * dt
-        y += v * math.sin(psi) * dt
-        psi += w * dt
-    return np.array(rows), samples, driver
-
-
-def straight(length_m: float = 20.0) -> np.ndarray:
-    return np.column_stack((np.linspace(0.0, length_m, 201), np.zeros(201)))
+from daemon.tools.sim.people import HumanDriver, HumanDriverParams, RoutePlan, param_problems
 
 
 def circle(radius_m: float = 4.0) -> np.ndarray:
@@ -209,3 +159,163 @@ def test_pulls_back_at_a_sharp_corner_only_when_fast() -> None:
     assert driver.finished
     near_corner = np.hypot(slow[:, 1] - 12.0, slow[:, 2]) < 3.0
     assert np.min(slow[near_corner, 5]) > 0.05
+
+
+# ------------------------------------------------------------------ steering trouble
+
+_NOVICE = HumanDriverParams(
+    v_m_mps=2.5,
+    stick_noise_std=0.0,
+    plans_speed=False,
+    lets_go_for_trouble=True,
+    trouble_heading_rad=0.8,
+    trouble_lateral_m=0.5,
+    reaim_s=1.5,
+)
+
+
+def _scripted_pose_drive(
+    params: HumanDriverParams, pose_at: Callable[[float], Pose], duration_s: float
+) -> tuple[np.ndarray, HumanDriver]:
+    """The driver sampled along a pose the test moves (not the stick); rows (t, |stick|)."""
+    driver = HumanDriver(straight(200.0), params, np.random.default_rng(0))
+    rows = []
+    for k in range(round(duration_s / (FRAME_US * 1e-6))):
+        t = k * FRAME_US * 1e-6
+        s = driver.sample(k * FRAME_US, pose_at(t))
+        rows.append((t, math.hypot(s.forward, s.side)))
+    return np.array(rows), driver
+
+
+def _off_course(
+    t_turn_s: float, t_back_s: float, heading_rad: float, lateral_m: float
+) -> Callable[[float], Pose]:
+    """Along the line at 1 m/s from t = 1 s, and off course (heading turned, offset to the
+    left) from t_turn_s until t_back_s: the chair keeps rolling, only not where wanted."""
+
+    def pose_at(t: float) -> Pose:
+        off = t_turn_s <= t < t_back_s
+        return Pose(max(0.0, t - 1.0), lateral_m if off else 0.0, heading_rad if off else 0.0)
+
+    return pose_at
+
+
+def _neutral_spans(rows: np.ndarray) -> list[tuple[float, float]]:
+    """(start, end) of every span with the stick exactly centred after the start delay."""
+    t, r = rows[:, 0], rows[:, 1]
+    spans, start = [], None
+    for ti, ri in zip(t, r, strict=True):
+        if ti < 1.5:
+            continue
+        if ri == 0.0 and start is None:
+            start = ti
+        elif ri != 0.0 and start is not None:
+            spans.append((start, ti))
+            start = None
+    if start is not None:
+        spans.append((start, float(t[-1])))
+    return spans
+
+
+@pytest.mark.parametrize(
+    ("heading_rad", "lateral_m"), [(1.2, 0.0), (0.0, 0.8)], ids=["heading", "lateral"]
+)
+def test_trouble_let_go_is_release_neutral_reaim_push(heading_rad: float, lateral_m: float) -> None:
+    t_turn = 4.0
+    rows, driver = _scripted_pose_drive(
+        _NOVICE, _off_course(t_turn, 12.0, heading_rad, lateral_m), 9.0
+    )
+    spans = _neutral_spans(rows)
+    assert driver.trouble_releases == 1 and driver.releases == 0
+    assert len(spans) == 1
+    start, end = spans[0]
+    # Seen after the reaction delay; then neutral for the whole re-aim time, then pushed again.
+    assert t_turn + _NOVICE.reaction_delay_s <= start <= t_turn + _NOVICE.reaction_delay_s + 0.05
+    assert end - start >= _NOVICE.reaim_s
+    assert end - start == pytest.approx(_NOVICE.reaim_s, abs=0.02)
+    assert np.max(rows[rows[:, 0] > end + 0.5, 1]) > 0.2  # re-aimed and steering again
+
+
+def test_one_let_go_per_trouble_until_back_on_course() -> None:
+    # Still off course after the re-aim: no second let-go (the driver re-aims from where the
+    # chair stopped); back on course and off again: a second one.
+    p = _NOVICE
+    first = _off_course(3.0, 8.0, 1.2, 0.0)
+
+    def pose_at(t: float) -> Pose:
+        return first(t) if t < 10.0 else Pose(t - 1.0, 0.0, -1.2)
+
+    rows, driver = _scripted_pose_drive(p, pose_at, 12.0)
+    assert driver.trouble_releases == 2
+    assert [round(s) for s, _ in _neutral_spans(rows)] == [3, 10]
+
+
+def test_no_trouble_let_go_without_the_habit_or_within_tolerance() -> None:
+    calm = dataclasses.replace(_NOVICE, lets_go_for_trouble=False)
+    _, driver = _scripted_pose_drive(calm, _off_course(4.0, 12.0, 1.2, 0.8), 9.0)
+    assert driver.trouble_releases == 0
+    _, driver = _scripted_pose_drive(_NOVICE, _off_course(4.0, 12.0, 0.4, 0.3), 9.0)
+    assert driver.trouble_releases == 0
+
+
+def test_without_preview_cruises_into_a_corner() -> None:
+    # The same square corner at v_m = 2: the previewing driver brakes before it, the driver
+    # without a speed plan arrives at cruise (forward only fades with the bearing).
+    route = l_route(12.0)
+    base = HumanDriverParams(v_m_mps=2.0, stick_noise_std=0.0)
+    ahead, _, _ = drive(route, base, duration_s=12.0)
+    blind, _, _ = drive(route, dataclasses.replace(base, plans_speed=False), duration_s=12.0)
+
+    def forward_at(rows: np.ndarray, x_m: float) -> float:
+        return float(rows[np.argmax(rows[:, 1] >= x_m), 5])
+
+    assert forward_at(blind, 9.5) > 0.95
+    assert forward_at(ahead, 9.5) < 0.8
+    half = dataclasses.replace(base, plans_speed=False, cruise_fraction=0.5, speed_gain_per_mps=0.0)
+    rows, _, _ = drive(route, half, duration_s=12.0)
+    assert forward_at(rows, 6.0) == pytest.approx(0.5, abs=0.02)
+
+
+def test_novice_lets_go_at_square_corners_not_on_a_straight() -> None:
+    # Kinematic loop (the daemon's version is tests/integration/test_population_drives.py).
+    _, _, driver = drive(straight(40.0), _NOVICE, seed=1)
+    assert driver.finished and driver.trouble_releases == 0
+    _, _, driver = drive(l_route(12.0), _NOVICE, seed=1)
+    assert driver.finished and driver.trouble_releases >= 1
+
+
+# ------------------------------------------------------------------ tremor, validation
+
+
+def test_rhythmic_tremor_has_its_frequency_and_amplitude() -> None:
+    p = HumanDriverParams(v_m_mps=1.0, stick_noise_std=0.0, tremor_amplitude=0.1, tremor_hz=6.0)
+    rows, _, _ = drive(straight(40.0), p, seed=3, duration_s=12.0)
+    t, side = rows[:, 0], rows[:, 6]
+    steady = side[(t > 4.0) & (t < 10.0)]
+    spectrum = np.abs(np.fft.rfft(steady - np.mean(steady)))
+    freqs = np.fft.rfftfreq(steady.size, d=FRAME_US * 1e-6)
+    assert freqs[int(np.argmax(spectrum))] == pytest.approx(6.0, abs=0.2)
+    assert np.std(steady) == pytest.approx(0.1 / math.sqrt(2.0), rel=0.25)
+
+
+def test_stick_stays_within_the_unit_circle_with_tremor() -> None:
+    p = HumanDriverParams(v_m_mps=2.0, stick_noise_std=0.2, tremor_amplitude=0.5, tremor_hz=4.0)
+    _, samples, _ = drive(l_route(12.0), p, seed=4, duration_s=20.0)
+    assert max(math.hypot(s.forward, s.side) for s in samples) <= 1.0 + 1e-12
+    assert max(s.forward for s in samples) > 0.9  # the gate was reached, not avoided
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("reaction_delay_s", -0.1), ("trouble_heading_rad", 4.0), ("tremor_hz", math.nan)],
+)
+def test_out_of_range_habits_are_refused_by_name(field: str, value: float) -> None:
+    params = dataclasses.replace(HumanDriverParams(), **{field: value})
+    assert any(problem.startswith(field) for problem in param_problems(params))
+    with pytest.raises(ValueError, match=field):
+        HumanDriver(straight(), params)
+
+
+def test_a_flag_must_be_a_bool() -> None:
+    params = dataclasses.replace(HumanDriverParams(), plans_speed=1)  # type: ignore[arg-type]
+    assert param_problems(params) == ["plans_speed: expected true or false, got 1"]
