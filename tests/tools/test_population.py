@@ -6,6 +6,7 @@ full daemon and chair: tests/integration/test_population_drives.py."""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from daemon.tools.sim.population import (
     TUNING,
     DriverProfile,
     driver_params,
+    habits_text,
     select,
 )
 from daemon.tools.sim.routes import spiral_route
@@ -123,3 +125,36 @@ def test_the_population_steers_differently() -> None:
         assert driver.finished, name
         rms[name] = float(np.sqrt(np.mean(rows[:, 2] ** 2)))
     assert max(rms.values()) > 4.0 * min(rms.values())
+
+
+_DOCS = Path(__file__).resolve().parents[2] / "docs" / "drivers.md"
+
+
+def _table_rows(text: str, first_header: str) -> dict[str, list[str]]:
+    """The rows of the Markdown table whose first header cell is first_header, by name."""
+    lines = text.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith(f"| {first_header} |"))
+    rows: dict[str, list[str]] = {}
+    for line in lines[start + 2 :]:
+        if not line.startswith("|"):
+            break
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        rows[cells[0].strip("`")] = cells[1:]
+    return rows
+
+
+def test_docs_give_every_parameter_and_every_profile_as_coded() -> None:
+    text = _DOCS.read_text(encoding="utf-8")
+    params = _table_rows(text, "parameter")
+    today = HumanDriverParams()
+    assert list(params) == [f.name for f in dataclasses.fields(HumanDriverParams)]
+    for f in dataclasses.fields(HumanDriverParams):
+        value = getattr(today, f.name)
+        shown = str(value).lower() if isinstance(value, bool) else f"{value:g}"
+        assert params[f.name][2] == shown, f.name
+    profiles = _table_rows(text, "profile")
+    assert list(profiles) == list(PROFILES)
+    for name, profile in PROFILES.items():
+        role, summary, habits = profiles[name]
+        assert (role, summary) == (profile.role, profile.summary)
+        assert habits == (habits_text(profile) or "(the defaults)"), name

@@ -4,16 +4,21 @@
 user: good for testing the daemon, useless for judging an *assistive* controller, whose whole
 point is to help people with what people get wrong. ``HumanDriver`` adds what a person adds,
 each a documented parameter of :class:`HumanDriverParams`: a reaction delay on what they
-perceive, a neuromuscular lag of the hand, a seeded tremor, and over-correction at speed; it
-aims at a look-ahead point and plans a comfortable speed along the route (docs/evaluation.md,
-"The simulated driver", gives each with its value and why).
+perceive, a neuromuscular lag of the hand, seeded motor noise and an optional rhythmic tremor,
+and over-correction at speed; it aims at a look-ahead point and, if it previews the route
+(``plans_speed``), plans a comfortable speed along it. docs/drivers.md gives the model, every
+parameter and the population of profiles built from them (``daemon.tools.sim.population``).
 
 It knows nothing about the daemon or its controller: only the route, v_m and the pose it
-sees. When the chair stops answering (a fault stop: stick deflected, the chair not moving for
-``release_after_s``) the driver lets go to neutral for ``release_s`` and tries again; at
-power-up the stick stays neutral for ``start_delay_s`` (the daemon's start-up rule). Seeded
-through the ``numpy.random.Generator`` it is given, so a run repeats exactly; the stick's
-deflection always lies within the unit circle.
+sees (delayed). It lets go of the stick for two causes, counted apart: the chair not
+answering (a fault stop: stick deflected, the chair not moving for ``release_after_s``; then
+neutral for ``release_s``, counted in ``releases``), and steering trouble (with
+``lets_go_for_trouble``: the bearing to the aim point or the distance off the route beyond
+the driver's tolerance; then neutral for ``reaim_s`` while the chair makes its controlled
+stop, re-aim and push again, counted in ``trouble_releases``). At power-up the stick stays
+neutral for ``start_delay_s`` (the daemon's start-up rule). Seeded through the
+``numpy.random.Generator`` it is given, so a run repeats exactly; the stick's deflection
+always lies within the unit circle.
 """
 
 from __future__ import annotations
@@ -66,10 +71,14 @@ class HumanDriverParams:
         0.12, unit="s", lo=0.01, hi=1.0, doc="neuromuscular first-order time constant per axis"
     )
     stick_noise_std: float = param(
-        0.04, lo=0.0, hi=0.5, doc="stationary std of the tremor on each stick axis"
+        0.04, lo=0.0, hi=0.5, doc="stationary std of the irregular motor noise on each stick axis"
     )
     stick_noise_tau_s: float = param(
-        0.2, unit="s", lo=0.01, hi=5.0, doc="correlation time of the tremor (Ornstein-Uhlenbeck)"
+        0.2,
+        unit="s",
+        lo=0.01,
+        hi=5.0,
+        doc="correlation time of the motor noise (Ornstein-Uhlenbeck)",
     )
     lookahead_base_m: float = param(
         1.0, unit="m", lo=0.2, hi=10.0, doc="look-ahead distance along the route at standstill"
@@ -146,7 +155,7 @@ class HumanDriverParams:
         "lateral error beyond their tolerance), waits reaim_s, re-aims and pushes again",
     )
     trouble_heading_rad: float = param(
-        0.8,
+        1.0,
         unit="rad",
         lo=0.05,
         hi=math.pi,

@@ -99,8 +99,8 @@ _ALL: tuple[DriverProfile, ...] = (
         stick_noise_std=0.02,
         side_per_rad=1.2,
         overcorrection_per_mps=0.15,
-        lookahead_base_m=1.4,
-        lookahead_time_s=0.8,
+        lookahead_base_m=0.9,
+        lookahead_time_s=0.5,
         comfort_lateral_mps2=1.5,
         comfort_decel_mps2=1.0,
         speed_preview_s=1.2,
@@ -155,7 +155,7 @@ _ALL: tuple[DriverProfile, ...] = (
     ),
     _profile(
         "essential-tremor",
-        "a user with moderate essential tremor (6 Hz) who previews bends",
+        "a user with a mild essential tremor (6 Hz) who previews bends",
         "reported",
         reaction_delay_s=0.3,
         stick_lag_s=0.14,
@@ -256,6 +256,21 @@ def driver_params(profile: DriverProfile, v_m_mps: float) -> HumanDriverParams:
     return dataclasses.replace(profile.params, v_m_mps=v_m_mps)
 
 
+def habits_text(profile: DriverProfile) -> str:
+    """The profile's habits that differ from the reference driver's, as ``field=value`` in
+    field order (``v_m_mps`` left out: a run sets it); "" for the reference itself."""
+    today = HumanDriverParams()
+    parts = []
+    for field in dataclasses.fields(HumanDriverParams):
+        value = getattr(profile.params, field.name)
+        if field.name == "v_m_mps" or value == getattr(today, field.name):
+            continue
+        parts.append(
+            f"{field.name}={str(value).lower() if isinstance(value, bool) else f'{value:g}'}"
+        )
+    return ", ".join(parts)
+
+
 def select(spec: str) -> tuple[str, ...]:
     """Profile names from a ``--drivers`` value, in the order given, without repeats.
 
@@ -291,5 +306,6 @@ __all__ = [
     "TUNING",
     "DriverProfile",
     "driver_params",
+    "habits_text",
     "select",
 ]
