@@ -52,7 +52,8 @@ def format_summary(result: SimResult) -> str:
         f"  max yaw rate        {s['max_yaw_rate_radps']:.2f} rad/s",
         f"  max lateral accel   {s['max_lateral_accel_mps2']:.2f} m/s^2",
         f"  commands sent       {s['commands_sent']}",
-        f"  envelope clips      {s['envelope_clips']}",
+        f"  envelope clips      {s['envelope_clips']} of {s['ticks']} ticks; while driving "
+        f"(no start-up, stop or fault): {_clips_by_limit(s)}",
         f"  limit violations    {s['limit_violations']}",
         f"  faults              {faults}",
         f"  stop latencies      {latencies} (late: {s['stops_late']}, "
@@ -64,6 +65,14 @@ def format_summary(result: SimResult) -> str:
     if s["faults_not_reached"]:
         lines.append(f"  not reached         {_specs(s['faults_not_reached'])} (after the end)")
     return "\n".join(lines)
+
+
+def _clips_by_limit(s: dict[str, Any]) -> str:
+    """Each limit that clipped while driving, with its share of the driving ticks."""
+    driving = max(1, s["ticks_driving"])
+    clipped = sorted(s["clip_ticks_driving"].items(), key=lambda kv: -kv[1])
+    parts = [f"{name} {n} ({100.0 * n / driving:.0f} %)" for name, n in clipped if n]
+    return f"{', '.join(parts) or 'none'} of {s['ticks_driving']} ticks"
 
 
 def _specs(specs: list[dict[str, Any]]) -> str:

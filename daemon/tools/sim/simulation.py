@@ -30,7 +30,7 @@ import can
 
 from daemon.config.settings import Config
 from daemon.core.faults import Fault
-from daemon.core.safety import brake_deadline_s, stop_deadline_s
+from daemon.core.safety import EnvelopeLimit, brake_deadline_s, stop_deadline_s
 from daemon.core.tick import Mode
 from daemon.protocol.framed import START_FRESH, DaemonCore, LogKind, TickFrames, fault_names
 from daemon.tools.sim.expect import STOP_IN_TIME, STOP_LATE, STOP_UNFINISHED, FaultRaise
@@ -116,6 +116,16 @@ class SimResult:
     trace: list[tuple[float, ...]] = field(default_factory=list)
     end_us: int = 0
     """Simulated time at which the run ended (crashed or not)."""
+    ticks: int = 0
+    """Ticks the daemon ran (a stalled or killed daemon runs none)."""
+    ticks_driving: int = 0
+    """Of those, the ticks that drove: mode ASSIST or USER_ONLY and no controlled stop under
+    way (``driving_tick``), so not the start-up wait, a stop, a fault or the shutdown."""
+    clip_ticks: dict[str, int] = field(default_factory=lambda: _limit_counts())
+    """Per ``EnvelopeLimit`` value: the ticks on which the gate clipped that limit. A tick can
+    clip several, so the counts add up to at least ``envelope_clips`` (ticks with any clip)."""
+    clip_ticks_driving: dict[str, int] = field(default_factory=lambda: _limit_counts())
+    """The same over the driving ticks only (``ticks_driving``)."""
 
     def _stops_with(self, status: str) -> int:
         return sum(1 for s in self.stops if s.status(self.end_us) == status)
@@ -199,7 +209,23 @@ class SimResult:
             "faults_not_reached": self.faults_not_reached,
             "crashed": self.crashed,
             "shutdown_done_s": self.shutdown_done_s,
+            "ticks": self.ticks,
+            "ticks_driving": self.ticks_driving,
+            "clip_ticks": dict(self.clip_ticks),
+            "clip_ticks_driving": dict(self.clip_ticks_driving),
         }
+
+
+def _limit_counts() -> dict[str, int]:
+    """A zero count per envelope limit, in the enum's order (a stable summary schema)."""
+    return {limit.value: 0 for limit in EnvelopeLimit}
+
+
+def driving_tick(mode: Mode, *, stopping: bool) -> bool:
+    """A tick that drives the chair on the user's stick: ASSIST or USER_ONLY with no
+    controlled stop under way. Start-up (WAITING_NEUTRAL), a centred-stick stop, a fault and
+    the shutdown are not: their clips are the stop ramp's own, not the driving envelope's."""
+    return mode_is_driving(mode) and not stopping
 
 
 Hook = Callable[["Simulation", int], None]
@@ -448,6 +474,18 @@ class Simulation:
             self.result.modes_seen.append(name)
         self._track_daemon_stop(t_us, out.stopping, out.raised)
         self._track_fault_stops(t_us, out.raised)
+        self._count_clips(out.mode, out.stopping, out.clips)
+
+    def _count_clips(self, mode: Mode, stopping: bool, clips: frozenset[EnvelopeLimit]) -> None:
+        """The envelope's share of this tick (``SimResult.clip_ticks``, ``clip_ticks_driving``)."""
+        res = self.result
+        res.ticks += 1
+        driving = driving_tick(mode, stopping=stopping)
+        res.ticks_driving += int(driving)
+        for limit in clips:
+            res.clip_ticks[limit.value] += 1
+            if driving:
+                res.clip_ticks_driving[limit.value] += 1
 
     # ------------------------------------------------------------------------ observing
 
