@@ -19,11 +19,17 @@ forward, side, mode`` rows) and a route polyline; nothing here knows about the d
 - ``effort_count``: the paper's user effort as controller-notes.md defines it: the number of
   falls of ``Forward`` from >= 0.5 to <= 0.05, each counted once (the stick must rise to
   >= 0.5 again before the next fall counts).
+- ``effort_count_en_route``: the same count without the arrival. A drive that reaches the
+  finish with the stick pushed ends with one fall that is no effort (the driver is done): the
+  last fall is left out when the stick stays at or below 0.05 from it to the end of the trace
+  and the chair is then within ``ARRIVAL_RADIUS_M`` of the route's last point. Counting it
+  adds one to every drive with and without, which pulls every with/without ratio toward 1.
 - ``drive_time_s``: from the first sample moving faster than ``moving_mps`` to the last.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +40,11 @@ FloatArray = NDArray[np.float64]
 EFFORT_HIGH = 0.5
 EFFORT_LOW = 0.05
 MOVING_MPS = 0.05
+ARRIVAL_RADIUS_M = 2.0
+"""A last fall this close to the route's end is the arrival (``effort_count_en_route``): the
+driver lets go within their finish radius (0.4 m) as they see it, a reaction delay and a
+stick lag late (0.25 s + 0.36 s to fall from 1 to 0.05), at most ~1.5 m further at the
+speeds the plan allows into the finish."""
 
 
 def _as_1d(values: ArrayLike) -> FloatArray:
@@ -48,17 +59,50 @@ def effort_count(forward: ArrayLike, high: float = EFFORT_HIGH, low: float = EFF
     it re-arms only at ``high`` again, so dithering around ``low`` or a dip that stops above
     ``low`` counts nothing. Non-finite samples are skipped (they neither arm nor count).
     """
+    return len(_fall_indices(_as_1d(forward), high, low))
+
+
+def _fall_indices(forward: FloatArray, high: float, low: float) -> list[int]:
+    """The sample index of each fall ``effort_count`` counts."""
     armed = False
-    count = 0
-    for value in _as_1d(forward):
+    falls: list[int] = []
+    for i, value in enumerate(forward):
         if not np.isfinite(value):
             continue
         if value >= high:
             armed = True
         elif armed and value <= low:
-            count += 1
+            falls.append(i)
             armed = False
-    return count
+    return falls
+
+
+def effort_count_en_route(
+    forward: ArrayLike,
+    xy: ArrayLike,
+    finish_xy: ArrayLike,
+    *,
+    arrival_radius_m: float = ARRIVAL_RADIUS_M,
+    high: float = EFFORT_HIGH,
+    low: float = EFFORT_LOW,
+) -> int:
+    """``effort_count`` without the arrival (module docstring): the last fall is left out
+    when ``forward`` stays <= ``low`` from it to the end and the chair's position (``xy``,
+    (k, 2), the same samples) there is within ``arrival_radius_m`` of ``finish_xy``."""
+    f = _as_1d(forward)
+    pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] != f.size:
+        raise ValueError("forward and xy must have one sample each")
+    falls = _fall_indices(f, high, low)
+    if not falls:
+        return 0
+    last = falls[-1]
+    rest = f[last:]
+    rest = rest[np.isfinite(rest)]
+    at_rest = bool(np.all(rest <= low))
+    gap_m = float(np.hypot(*(pts[last] - np.asarray(finish_xy, dtype=np.float64).reshape(2))))
+    arrived = at_rest and math.isfinite(gap_m) and gap_m <= arrival_radius_m
+    return len(falls) - 1 if arrived else len(falls)
 
 
 def path_errors_m(xy: ArrayLike, route: ArrayLike, chunk: int = 512) -> FloatArray:
@@ -177,6 +221,7 @@ class DriveMetrics:
     max_lateral_accel_mps2: float
     time_s: float
     effort_count: int
+    effort_count_en_route: int
     max_speed_mps: float
     mean_speed_mps: float
 
@@ -189,6 +234,7 @@ def drive_metrics(trace: ArrayLike, route: ArrayLike) -> DriveMetrics:
     if rows.ndim != 2 or rows.shape[0] == 0 or rows.shape[1] < 8:
         raise ValueError("a trace is a (k >= 1, >= 8) array of rows")
     t, x, y, v, w, forward = rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 4], rows[:, 5], rows[:, 6]
+    finish = np.asarray(route, dtype=np.float64).reshape(-1, 2)[-1]
     moving = np.abs(v) > MOVING_MPS
     errors = path_errors_m(np.column_stack((x[moving], y[moving])), route)
     finite = errors[np.isfinite(errors)]
@@ -203,12 +249,14 @@ def drive_metrics(trace: ArrayLike, route: ArrayLike) -> DriveMetrics:
         max_lateral_accel_mps2=float(np.max(lateral)) if lateral.size else 0.0,
         time_s=duration,
         effort_count=effort_count(forward),
+        effort_count_en_route=effort_count_en_route(forward, np.column_stack((x, y)), finish),
         max_speed_mps=float(np.max(np.abs(v))),
         mean_speed_mps=distance / duration if duration > 0.0 else 0.0,
     )
 
 
 __all__ = [
+    "ARRIVAL_RADIUS_M",
     "EFFORT_HIGH",
     "EFFORT_LOW",
     "DriveMetrics",
@@ -216,6 +264,7 @@ __all__ = [
     "drive_metrics",
     "drive_time_s",
     "effort_count",
+    "effort_count_en_route",
     "jerk_mps3",
     "jerk_rms_mps3",
     "lateral_accel_mps2",
