@@ -323,7 +323,7 @@ def _add_replay(add_parser: AddParser) -> None:
 
 
 def _add_evaluate(add_parser: AddParser) -> None:
-    p = add_parser("evaluate", help="re-create the paper's experiment with a simulated driver")
+    p = add_parser("evaluate", help="re-create the paper's experiment with simulated drivers")
     _add_config_args(p)
     p.add_argument(
         "--route",
@@ -340,16 +340,39 @@ def _add_evaluate(add_parser: AddParser) -> None:
         action="append",
         default=None,
         metavar="V",
-        help="the paper's maximum speed v_m in m/s to drive at (repeatable; default: the "
-        "paper's speeds, docs/evaluation.md)",
+        help="the paper's maximum speed v_m in m/s or km/h, as --speed-units reads it, to "
+        "drive at (repeatable; default: 3.5, or the paper's five with --full; "
+        "docs/evaluation.md)",
+    )
+    p.add_argument(
+        "--speed-units",
+        choices=ca.SPEED_UNITS,
+        default=None,
+        help="read v_m as km/h (the chair's speeds, nothing lifted) or as m/s (the limits "
+        "lifted for the experiment only); default: kmh; --full runs both",
+    )
+    p.add_argument(
+        "--route-scale",
+        type=ca.route_scale,
+        default=None,
+        metavar="S",
+        help="scale the routes by S (default: 0.5 for kmh, an HTC Vive floor; 1 for mps "
+        "and for a --route-file)",
+    )
+    p.add_argument(
+        "--drivers",
+        default=None,
+        metavar="SPEC",
+        help="driver profiles: reported, tuning, all, reference or NAME,NAME (default: "
+        "reported; reference alone when --route/--route-file, --v-m and --seeds are given)",
     )
     p.add_argument(
         "--seeds",
         type=ca.seed_count,
-        default=3,
+        default=None,
         metavar="N",
-        help="driver seeds per route and v_m, each one drive with and one without assistance "
-        "(default: 3)",
+        help="driver seeds per route and v_m and profile, each one drive with and one "
+        "without assistance (default: 5)",
     )
     p.add_argument(
         "--seed-offset",
@@ -359,12 +382,23 @@ def _add_evaluate(add_parser: AddParser) -> None:
         help="the first seed: seeds K to K+N-1 (default: 0)",
     )
     p.add_argument(
+        "--full",
+        action="store_true",
+        help="every route x the paper's v_m x both speed readings x the reported profiles "
+        "(resumable; docs/evaluation.md for its cost)",
+    )
+    p.add_argument(
+        "--fresh",
+        action="store_true",
+        help="discard the drives stored in DIR from an earlier run instead of resuming",
+    )
+    p.add_argument(
         "--out",
         type=ca.output_dir,
         metavar="DIR",
         default="out/evaluate",
-        help="write results.json, results.md and the plots here, created if missing "
-        "(default: out/evaluate)",
+        help="write results.json, stats.json, results.md, drives.jsonl and the plots here, "
+        "created if missing; a rerun resumes the drives stored there (default: out/evaluate)",
     )
     p.add_argument(
         "--no-plots",
@@ -372,13 +406,17 @@ def _add_evaluate(add_parser: AddParser) -> None:
         help="no PNG plots (they need matplotlib, the 'plots' extra)",
     )
 
-    def plots_available(args: argparse.Namespace) -> None:
-        """The plots need matplotlib: refused now, not after every drive has run."""
+    def check(args: argparse.Namespace) -> None:
+        """Refused now, not after every drive has run: --full with a grid flag it replaces,
+        and the plots without matplotlib."""
+        clash = ca.full_grid_clash(args)
+        if clash is not None:
+            p.error(clash)
         problem = None if args.no_plots else ca.extra_problem(ca.PLOTS)
         if problem is not None:
             p.error(f"{problem}; or pass --no-plots to skip the plots")
 
-    p.set_defaults(handler=_cmd_evaluate, finish=plots_available)
+    p.set_defaults(handler=_cmd_evaluate, finish=check)
 
 
 def _add_bench(add_parser: AddParser) -> None:

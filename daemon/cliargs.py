@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from daemon.runtime.recorder import LOG_SUFFIXES, MF4_SUFFIX
+from daemon.tools.evaluate.units import SPEED_UNITS
 from daemon.tools.sim.bounds import MAX_DURATION_S
 
 MAX_SEED = 2**32 - 1
@@ -95,6 +96,42 @@ def v_m_mps(text: str) -> float:
             f"limits.max_forward_mps), got {text!r}"
         )
     return value
+
+
+MAX_ROUTE_SCALE = 10.0
+
+
+def route_scale(text: str) -> float:
+    """``evaluate --route-scale``: a finite factor > 0, at most ``MAX_ROUTE_SCALE``."""
+    value = _float(text)
+    if value is None or not (math.isfinite(value) and 0.0 < value <= MAX_ROUTE_SCALE):
+        raise argparse.ArgumentTypeError(
+            f"expected a finite route scale > 0 (at most {MAX_ROUTE_SCALE:g}), got {text!r}"
+        )
+    return value
+
+
+def full_grid_clash(args: argparse.Namespace) -> str | None:
+    """``evaluate --full`` runs every route, v_m and reading: a flag that picks some is a
+    contradiction, refused before the first drive."""
+    if not getattr(args, "full", False):
+        return None
+    given = [
+        flag
+        for flag, value in (
+            ("--route", args.route),
+            ("--route-file", args.route_file),
+            ("--v-m", args.v_m),
+            ("--speed-units", args.speed_units),
+        )
+        if value
+    ]
+    if not given:
+        return None
+    return (
+        f"--full runs every route, v_m and speed reading: drop {', '.join(given)} "
+        "(or drop --full to run only those)"
+    )
 
 
 def _max_forward_hi_mps() -> float:
@@ -335,6 +372,7 @@ __all__ = [
     "MF4",
     "MF4_SUFFIX",
     "PLOTS",
+    "SPEED_UNITS",
     "SUMMARY_SUFFIXES",
     "Extra",
     "bus_channel",
@@ -343,6 +381,7 @@ __all__ = [
     "extra_problem",
     "fault_code",
     "fault_spec",
+    "full_grid_clash",
     "json_output",
     "log_file",
     "log_suffixes",
@@ -350,6 +389,7 @@ __all__ = [
     "output_dir_problem",
     "output_file",
     "output_file_problem",
+    "route_scale",
     "seconds",
     "seed",
     "seed_count",

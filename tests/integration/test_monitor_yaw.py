@@ -30,9 +30,11 @@ from daemon.core.safety import (
 )
 from daemon.core.tick import TickOutput
 from daemon.core.vehicle import Vehicle
-from daemon.tools.evaluate import run as evaluate
+from daemon.tools.evaluate.drive import DriveJob, run_drive
+from daemon.tools.evaluate.grid import Experiment, Reading
+from daemon.tools.sim.population import REFERENCE
 from daemon.tools.sim.routes import ScriptedJoystick
-from daemon.tools.sim.simulation import Simulation
+from daemon.tools.sim.simulation import Simulation, make_route
 from drivers.whill_sim.model import MotorFault, Wheel, WhillParams
 from drivers.whill_sim.tamper import FrameFault
 
@@ -171,7 +173,7 @@ def test_hard_curves_and_reversals_raise_no_yaw_mismatch() -> None:
         assert d.summary["faults_detected"] == [], d.summary["faults_detected"]
 
 
-def _evaluation_job(overrides: tuple[str, ...]) -> evaluate.DriveJob:
+def _evaluation_job(overrides: tuple[str, ...]) -> DriveJob:
     """The evaluation's hardest drive for the yaw-rate check: the spiral's square corners at
     v_m = 3.5 m/s (lifted limits), assisted, seed 2 (0.22 rad/s of gap without the torque
     limit in the motor model, measured over the whole 60-drive grid). That was measured with
@@ -179,16 +181,22 @@ def _evaluation_job(overrides: tuple[str, ...]) -> evaluate.DriveJob:
     pinned to them so the check stays this hard whatever the shipped preset."""
     base = load_config()
     overrides = ("controller.mu_r=0.1", "controller.lambda_t=1.1", *overrides)
-    routes = (("spiral", evaluate.make_route("spiral")),)
-    experiment = evaluate.Experiment(routes, (3.5,), (2,), None, overrides)
+    experiment = Experiment(
+        routes=(("spiral", make_route("spiral")),),
+        readings=(Reading(units="mps", v_m=(3.5,), route_scale=1.0),),
+        drivers=(REFERENCE,),
+        seeds=(2,),
+        config_path=None,
+        user_overrides=overrides,
+    )
     return next(j for j in experiment.jobs(base, None) if j.assist)
 
 
 def test_the_torque_limit_keeps_the_hardest_evaluation_drive_clear() -> None:
-    clean = evaluate.run_drive(_evaluation_job(())).row
+    clean = run_drive(_evaluation_job(())).row
     assert clean["finished"] and "YAW_RATE_MISMATCH" not in clean["faults"], clean["faults"]
     unlimited = ("monitor.motor_max_wheel_accel_radps2=200",)
-    naive = evaluate.run_drive(_evaluation_job(unlimited)).row
+    naive = run_drive(_evaluation_job(unlimited)).row
     assert "YAW_RATE_MISMATCH" in naive["faults"], "the lag of a torque-limited wheel"
 
 

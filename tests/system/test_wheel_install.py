@@ -219,7 +219,7 @@ def test_the_other_subcommands_do_their_job_from_the_wheel(venv: Venv, elsewhere
     evaluated = venv.run(*drive, "--no-plots", "--out", "ev", cwd=elsewhere, timeout_s=300.0)
     assert evaluated.returncode == 0, evaluated.stderr[-3000:]
     results = json.loads((elsewhere / "ev" / "results.json").read_text())
-    assert results["schema"] == 1 and len(results["runs"]) == 2  # with and without assistance
+    assert results["schema"] == 2 and len(results["runs"]) == 2  # with and without assistance
 
     responder = venv.run(
         "responder",

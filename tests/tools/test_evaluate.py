@@ -12,16 +12,9 @@ import pytest
 from daemon.cli import main
 from daemon.config.settings import load_config
 from daemon.exitcodes import ExitCode
-from daemon.tools.evaluate.run import (
-    REQUIRED_KEYS,
-    RESULTS_SCHEMA,
-    group_means,
-    lifted_overrides,
-    lifted_whill,
-    ratio,
-    results_markdown,
-    stop_accounting,
-)
+from daemon.tools.evaluate.drive import REQUIRED_KEYS, RESULTS_SCHEMA, stop_accounting
+from daemon.tools.evaluate.speeds import lifted_overrides, lifted_whill
+from daemon.tools.evaluate.tables import group_means, ratio, results_markdown
 from daemon.tools.sim.simulation import SimResult, StopRecord
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -45,8 +38,9 @@ def route_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return short_route(tmp_path_factory.mktemp("route"))
 
 
-def _run(route_file: Path, out: Path, *extra: str) -> int:
-    argv = ["evaluate", "--route-file", str(route_file), "--v-m", "2", "--seeds", "1"]
+def _run(route_file: Path, out: Path, *extra: str, units: str = "mps", v_m: str = "2") -> int:
+    argv = ["evaluate", "--route-file", str(route_file), "--v-m", v_m, "--seeds", "1"]
+    argv += ["--speed-units", units]
     return main([*argv, "--seed-offset", "5", "--out", str(out), *extra])
 
 
@@ -63,7 +57,9 @@ def test_end_to_end_no_plots(
     for row in rows:
         assert set(REQUIRED_KEYS) <= set(row)
         assert row["route"] == "short"
-        assert row["v_m"] == 2.0
+        assert row["v_m"] == 2.0 and row["v_m_mps"] == 2.0 and row["speed_units"] == "mps"
+        assert row["route_scale"] == 1.0  # a route file's metres are its own
+        assert row["driver"] == "reference"  # explicit route, v_m and seeds: today's driver
         assert row["seed"] == 5
         assert row["finished"] is True
         assert isinstance(row["effort_count"], int)
@@ -78,7 +74,44 @@ def test_end_to_end_no_plots(
     assert not list(out.glob("*.png"))
     table = (out / "results.md").read_text()
     assert "| short | 2 | without |" in table and "| short | 2 | with |" in table
-    assert "6 km/h" in capsys.readouterr().out  # it says that it lifted the limits
+    said = capsys.readouterr().out
+    assert "6 km/h" in said and "LIFTED" in said  # it says that it lifted the limits
+    assert "Speed reading mps" in table and "LIFTED" in table
+    meta = json.loads((out / "experiment.json").read_text())
+    (reading,) = meta["readings"]
+    assert reading["lifted"] is True and reading["route_scale"] == 1.0
+    assert json.loads((out / "stats.json").read_text())["readings"][0]["lifted"] is True
+
+
+@pytest.mark.integration  # a whole evaluation: drives, metrics, tables
+def test_the_kmh_reading_lifts_nothing(route_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ev"
+    assert _run(route_file, out, "--no-plots", units="kmh", v_m="3.5") == ExitCode.OK
+    rows = json.loads((out / "results.json").read_text())["runs"]
+    base = load_config(None)
+    for row in rows:
+        assert row["speed_units"] == "kmh" and row["v_m"] == 3.5
+        assert row["v_m_mps"] == pytest.approx(3.5 / 3.6, abs=1e-6)
+        assert row["finished"] and row["limit_violations"] == 0
+        assert row["max_speed_mps"] <= 3.5 / 3.6 + 1e-3  # full stick is v_m, in m/s
+    meta = json.loads((out / "experiment.json").read_text())
+    (reading,) = meta["readings"]
+    assert reading["lifted"] is False and "lifted_overrides" not in reading
+    assert "nothing lifted" in reading["note"]
+    assert f"{base.limits.max_forward_mps:g} m/s" in reading["note"]
+    assert "nothing lifted" in (out / "results.md").read_text()
+
+
+def test_a_kmh_v_m_above_the_chairs_limit_is_refused(
+    route_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "ev"
+    cap = "limits.max_forward_mps=0.5"
+    assert _run(route_file, out, "--set", cap, units="kmh", v_m="2") == ExitCode.CONFIG
+    err = capsys.readouterr().err
+    assert "--v-m 2 km/h is 0.556 m/s, above limits.max_forward_mps" in err
+    assert "--speed-units mps" in err
+    assert not (out / "drives.jsonl").exists()
 
 
 @pytest.mark.integration  # a whole evaluation: drives, metrics, tables, plots
@@ -91,7 +124,7 @@ def test_end_to_end_with_plots(route_file: Path, tmp_path: Path) -> None:
         assert (out / name).read_bytes()[:8] == PNG_MAGIC
     meta = json.loads((out / "experiment.json").read_text())
     assert meta["seeds"] == [5]
-    assert "limits.max_forward_mps=2" in meta["lifted_overrides"]["2"]
+    assert "limits.max_forward_mps=2" in meta["readings"][0]["lifted_overrides"]["2"]
 
 
 @pytest.mark.integration  # a whole evaluation: drives, metrics, tables
@@ -103,12 +136,12 @@ def test_plots_failing_after_the_drives_keep_the_results_and_say_why(
 ) -> None:
     """What the up-front check cannot see (a backend that fails as it loads, a full disk):
     status 1 and one line, the results written, no traceback."""
-    import daemon.tools.evaluate.run as evaluate_run
+    import daemon.tools.evaluate.plots as evaluate_plots
 
     def broken_backend(*_: object) -> list[Path]:
         raise ImportError("cannot load backend 'Agg'")
 
-    monkeypatch.setattr(evaluate_run, "write_plots", broken_backend)
+    monkeypatch.setattr(evaluate_plots, "write_plots", broken_backend)
     out = tmp_path / "ev"
     assert _run(route_file, out) == ExitCode.FAILURE
     err = capsys.readouterr().err
@@ -117,8 +150,9 @@ def test_plots_failing_after_the_drives_keep_the_results_and_say_why(
         "the results were"
     )
     assert "Traceback" not in err
-    assert len(json.loads((out / "results.json").read_text())) == 2
+    assert len(json.loads((out / "results.json").read_text())["runs"]) == 2
     assert (out / "results.md").exists() and (out / "experiment.json").exists()
+    assert (out / "stats.json").exists()
 
 
 def test_a_v_m_beyond_a_declared_range_is_a_config_error(
