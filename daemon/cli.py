@@ -344,28 +344,7 @@ def _add_evaluate(add_parser: AddParser) -> None:
         "drive at (repeatable; default: 3.5, or the paper's five with --full; "
         "docs/evaluation.md)",
     )
-    p.add_argument(
-        "--speed-units",
-        choices=ca.SPEED_UNITS,
-        default=None,
-        help="read v_m as km/h (the chair's speeds, nothing lifted) or as m/s (the limits "
-        "lifted for the experiment only); default: kmh; --full runs both",
-    )
-    p.add_argument(
-        "--route-scale",
-        type=ca.route_scale,
-        default=None,
-        metavar="S",
-        help="scale the routes by S (default: 0.5 for kmh, an HTC Vive floor; 1 for mps "
-        "and for a --route-file)",
-    )
-    p.add_argument(
-        "--drivers",
-        default=None,
-        metavar="SPEC",
-        help="driver profiles: reported, tuning, all, reference or NAME,NAME (default: "
-        "reported; reference alone when --route/--route-file, --v-m and --seeds are given)",
-    )
+    _add_evaluate_readings(p)
     p.add_argument(
         "--seeds",
         type=ca.seed_count,
@@ -381,17 +360,7 @@ def _add_evaluate(add_parser: AddParser) -> None:
         metavar="K",
         help="the first seed: seeds K to K+N-1 (default: 0)",
     )
-    p.add_argument(
-        "--full",
-        action="store_true",
-        help="every route x the paper's v_m x both speed readings x the reported profiles "
-        "(resumable; docs/evaluation.md for its cost)",
-    )
-    p.add_argument(
-        "--fresh",
-        action="store_true",
-        help="discard the drives stored in DIR from an earlier run instead of resuming",
-    )
+    _add_evaluate_grid(p)
     p.add_argument(
         "--out",
         type=ca.output_dir,
@@ -417,6 +386,47 @@ def _add_evaluate(add_parser: AddParser) -> None:
             p.error(f"{problem}; or pass --no-plots to skip the plots")
 
     p.set_defaults(handler=_cmd_evaluate, finish=check)
+
+
+def _add_evaluate_readings(p: argparse.ArgumentParser) -> None:
+    """``evaluate``'s speed reading, route scale and driver profiles."""
+    p.add_argument(
+        "--speed-units",
+        choices=ca.SPEED_UNITS,
+        default=None,
+        help="read v_m as km/h (the chair's speeds, nothing lifted) or as m/s (the limits "
+        "lifted for the experiment only); default: kmh; --full runs both",
+    )
+    p.add_argument(
+        "--route-scale",
+        type=ca.route_scale,
+        default=None,
+        metavar="S",
+        help="scale the routes by S (default: 0.5 for kmh, an HTC Vive floor; 1 for mps "
+        "and for a --route-file)",
+    )
+    p.add_argument(
+        "--drivers",
+        default=None,
+        metavar="SPEC",
+        help="driver profiles: reported, tuning, all, reference or NAME,NAME (default: "
+        "reported; reference alone when --route/--route-file, --v-m and --seeds are given)",
+    )
+
+
+def _add_evaluate_grid(p: argparse.ArgumentParser) -> None:
+    """``evaluate``'s whole-experiment flags: --full and --fresh."""
+    p.add_argument(
+        "--full",
+        action="store_true",
+        help="every route x the paper's v_m x both speed readings x the reported profiles "
+        "(resumable; docs/evaluation.md for its cost)",
+    )
+    p.add_argument(
+        "--fresh",
+        action="store_true",
+        help="discard the drives stored in DIR from an earlier run instead of resuming",
+    )
 
 
 def _add_bench(add_parser: AddParser) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 from pathlib import Path
@@ -67,6 +68,11 @@ def test_end_to_end_no_plots(
         assert row["limit_violations"] == 0
         assert row["max_speed_mps"] > 1.67  # the lift worked: faster than a WHILL may go
         assert row["max_speed_mps"] <= 2.0 + 1e-3  # and the envelope held at v_m
+        assert 0 < row["ticks_driving"] < row["ticks"]
+        for limit, n in row["clip_ticks"].items():
+            assert 0 <= row["clip_ticks_driving"][limit] <= n <= row["ticks"]
+        assert row["effort_count_en_route"] <= row["effort_count"]
+        assert row["trouble_releases"] == 0  # the reference driver never lets go for trouble
     by_assist = {row["assist"]: row for row in rows}
     assert set(by_assist) == {False, True}
     assert by_assist[False]["n"] == 1.0
@@ -246,3 +252,58 @@ def test_stop_accounting_tells_called_off_stops_apart() -> None:
     assert stop_accounting(result, trace, deadband=0.08)["stops_late"] == 2  # 2.5 s: late
     result.finished = False
     assert stop_accounting(result, trace, deadband=0.08)["stops_late"] == 2  # never stood
+
+
+def test_full_refuses_the_flags_it_replaces(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "ev"
+    argv = ["evaluate", "--full", "--v-m", "2", "--speed-units", "mps", "--out", str(out)]
+    assert main(argv) == ExitCode.USAGE
+    err = capsys.readouterr().err
+    assert "--full runs every route, v_m and speed reading: drop --v-m, --speed-units" in err
+    assert not out.exists()
+
+
+def test_unknown_drivers_and_a_bad_route_scale_are_usage_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "ev"
+    assert main(["evaluate", "--drivers", "nobody", "--no-plots", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--drivers:" in err and "nobody" in err and "Traceback" not in err
+    assert not (out / "drives.jsonl").exists()
+    for scale in ("0", "-1", "nan", "11"):
+        assert main(["evaluate", "--route-scale", scale, "--out", str(out)]) == ExitCode.USAGE
+    assert "expected a finite route scale > 0" in capsys.readouterr().err
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    from daemon.cli import build_parser
+
+    return build_parser().parse_args(["evaluate", "--no-plots", *argv])
+
+
+def test_which_grid_the_flags_choose(route_file: Path) -> None:
+    from daemon.tools.evaluate.run import experiment_from_args
+    from daemon.tools.sim import population
+
+    base = load_config(None)
+    explicit = experiment_from_args(_args("--route", "spiral", "--v-m", "2", "--seeds", "3"), base)
+    assert explicit.drivers == (population.REFERENCE,) and explicit.seeds == (0, 1, 2)
+    (reading,) = explicit.readings
+    assert (reading.units, reading.v_m, reading.route_scale) == ("kmh", (2.0,), 0.5)
+    default = experiment_from_args(_args(), base)
+    assert default.drivers == population.REPORTED and len(default.drivers) >= 8
+    assert len(default.seeds) >= 5
+    assert [name for name, _ in default.routes] == ["viviani", "spiral"]
+    full = experiment_from_args(_args("--full"), base)
+    assert [r.units for r in full.readings] == ["kmh", "mps"]
+    assert all(r.v_m == (1.0, 2.0, 2.5, 3.0, 3.5) for r in full.readings)
+    assert [r.route_scale for r in full.readings] == [0.5, 1.0]
+    assert full.drivers == population.REPORTED and len(full.seeds) >= 5
+    mine = experiment_from_args(_args("--route-file", str(route_file), "--v-m", "2"), base)
+    assert mine.readings[0].route_scale == 1.0  # a route file's own metres
+    assert mine.drivers == population.REPORTED  # no --seeds: not the explicit grid
+    scaled = experiment_from_args(_args("--route-scale", "0.25", "--drivers", "tuning"), base)
+    assert scaled.readings[0].route_scale == 0.25 and scaled.drivers == population.TUNING

@@ -293,25 +293,22 @@ def _usage(message: str) -> int:
     return ExitCode.USAGE
 
 
-def main(args: argparse.Namespace) -> int:
-    from daemon.exitcodes import ExitCode
-
-    experiment, base, jobs = _prepare(args)
-    out = Path(args.out)
+def _open_store(out: Path, ident: Mapping[str, Any], fresh: bool) -> DriveStore | str:
+    """DIR (created) and its store; or why not, for a usage error before any drive."""
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:  # the parser checked it (daemon.cliargs); it changed since
-        return _usage(f"--out {out}: {exc.strerror or exc}")
-    ident = identity(experiment, jobs)
+        return f"--out {out}: {exc.strerror or exc}"
     try:
-        store = DriveStore(out, ident, fresh=args.fresh)
+        return DriveStore(out, dict(ident), fresh=fresh)
     except StoreMismatchError as exc:
-        return _usage(str(exc))
+        return str(exc)
     except OSError as exc:
-        return _usage(f"--out {out}: cannot keep the drives there ({exc.strerror or exc})")
-    reading_notes = notes(experiment, base)
-    for note in reading_notes.values():
-        print(note)
+        return f"--out {out}: cannot keep the drives there ({exc.strerror or exc})"
+
+
+def _announce(experiment: Experiment, jobs: Sequence[DriveJob], store: DriveStore) -> int:
+    """The grid on the console, with how much of it is stored; the number of workers."""
     workers = max(1, min(2, os.cpu_count() or 1))
     stored = sum(1 for j in jobs if j.key in store.done)
     print(
@@ -322,6 +319,52 @@ def main(args: argparse.Namespace) -> int:
         f"{store.path} already; {workers} worker(s)",
         flush=True,
     )
+    return workers
+
+
+def _stats(
+    rows: Sequence[Mapping[str, Any]], experiment: Experiment, reading_notes: Mapping[str, str]
+) -> dict[str, Any]:
+    """stats.json, each reading labelled (lifted or not, its route scale and note)."""
+    stats = stats_document(rows)
+    for entry in stats["readings"]:
+        units = entry["speed_units"]
+        reading = next(r for r in experiment.readings if r.units == units)
+        entry.update(
+            lifted=units == "mps", route_scale=reading.route_scale, note=reading_notes[units]
+        )
+    return stats
+
+
+def _verdict(rows: Sequence[Mapping[str, Any]]) -> int:
+    from daemon.exitcodes import ExitCode
+
+    broken = [
+        r for r in rows if r.get("crashed") or r.get("limit_violations") or r.get("stops_late")
+    ]
+    if broken:
+        print(
+            f"wheelassist evaluate: {len(broken)} drive(s) crashed, broke a limit or stopped late",
+            file=sys.stderr,
+        )
+        return ExitCode.FAILURE
+    return ExitCode.OK
+
+
+def main(args: argparse.Namespace) -> int:
+    from daemon.exitcodes import ExitCode
+
+    experiment, base, jobs = _prepare(args)
+    out = Path(args.out)
+    ident = identity(experiment, jobs)
+    store = _open_store(out, ident, args.fresh)
+    if isinstance(store, str):
+        return _usage(store)
+    reading_notes = notes(experiment, base)
+    for note in reading_notes.values():
+        print(note)
+    stored = sum(1 for j in jobs if j.key in store.done)
+    workers = _announce(experiment, jobs, store)
     fresh: dict[str, DriveOutcome] = {}
 
     def progress(done: int, total: int, o: DriveOutcome) -> None:
@@ -332,21 +375,14 @@ def main(args: argparse.Namespace) -> int:
     ran = run_jobs(jobs, workers, store, progress)
     wall_s = time.monotonic() - start
     rows = [store.done[j.key] for j in jobs]
-    stats = stats_document(rows)
-    for entry in stats["readings"]:
-        units = entry["speed_units"]
-        reading = next(r for r in experiment.readings if r.units == units)
-        entry.update(
-            lifted=units == "mps", route_scale=reading.route_scale, note=reading_notes[units]
-        )
+    stats = _stats(rows, experiment, reading_notes)
     timing = {"wall_s": round(wall_s, 1), "drives_run": ran, "drives_stored_before": stored}
-    meta = _meta(experiment, base, jobs, store, ident, timing)
     table = results_markdown(rows, reading_notes, stats)
     print(table)
     documents = {
         "results.json": {"schema": RESULTS_SCHEMA, "runs": rows},
         "stats.json": stats,
-        "experiment.json": meta,
+        "experiment.json": _meta(experiment, base, jobs, store, ident, timing),
     }
     unwritten = _write_outputs(out, documents, table)
     if not args.no_plots and not unwritten:
@@ -359,16 +395,7 @@ def main(args: argparse.Namespace) -> int:
         f"wrote {out / 'results.json'}, {out / 'stats.json'}, {out / 'results.md'} "
         f"({ran} drives in {wall_s:.0f} s)"
     )
-    broken = [
-        r for r in rows if r.get("crashed") or r.get("limit_violations") or r.get("stops_late")
-    ]
-    if broken:
-        print(
-            f"wheelassist evaluate: {len(broken)} drive(s) crashed, broke a limit or stopped late",
-            file=sys.stderr,
-        )
-        return ExitCode.FAILURE
-    return ExitCode.OK
+    return _verdict(rows)
 
 
 __all__ = [
