@@ -330,7 +330,8 @@ def _add_evaluate(add_parser: AddParser) -> None:
         action="append",
         choices=("viviani", "spiral"),
         default=None,
-        help="a built-in route to drive (repeatable; default: both, unless --route-file)",
+        help="a built-in route to drive (repeatable; default: viviani, both with --full; "
+        "none with --route-file)",
     )
     p.add_argument("--route-file", metavar="CSV", help="waypoints, header x_m,y_m")
     p.add_argument(
@@ -341,8 +342,8 @@ def _add_evaluate(add_parser: AddParser) -> None:
         default=None,
         metavar="V",
         help="the paper's maximum speed v_m in m/s or km/h, as --speed-units reads it, to "
-        "drive at (repeatable; default: 3.5, or the paper's five with --full; "
-        "docs/evaluation.md)",
+        "drive at (repeatable; default: 3.5 on the figure-eight, or the paper's five on both "
+        "routes with --full; docs/evaluation.md)",
     )
     _add_evaluate_readings(p)
     p.add_argument(

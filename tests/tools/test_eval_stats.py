@@ -217,7 +217,7 @@ def test_stats_document_pooled_per_profile_and_rates() -> None:
     (reading,) = doc["readings"]
     assert reading["speed_units"] == "kmh" and reading["drivers"] == ["a", "b"]
     pooled = reading["pooled"]
-    assert pooled["pairs"] == 12 and pooled["strata"] == 2
+    assert pooled["pairs"] == 12 and pooled["strata"] == 1  # one cell, both profiles
     path = pooled["metrics"]["path_rms_m"]
     assert path["ratio"] == pytest.approx(0.8, abs=1e-4)
     assert path["ci95"][0] <= 0.8 <= path["ci95"][1]
@@ -243,3 +243,16 @@ def test_stats_document_is_the_same_every_time() -> None:
 
     first = json.dumps(stats_document(_rows(), resamples=300))
     assert json.dumps(stats_document(_rows(), resamples=300)) == first
+
+
+def test_a_cell_of_one_pair_gives_no_interval() -> None:
+    rows = _rows()[:4]  # profile a, seeds 0 and 1
+    rows += [dict(r, route="spiral") for r in _rows()[:2]]  # a spiral cell of one pair
+    doc = stats_document(rows, resamples=200)
+    pooled = doc["readings"][0]["pooled"]
+    path = pooled["metrics"]["path_rms_m"]
+    assert pooled["strata"] == 2 and path["smallest_stratum"] == 1
+    assert path["ci95"] == [None, None] and path["ratio"] == pytest.approx(0.8, abs=1e-4)
+    cells = {c["route"]: c for c in doc["readings"][0]["per_cell"]}
+    assert cells["viviani"]["metrics"]["path_rms_m"]["ci95"][0] is not None
+    assert cells["spiral"]["metrics"]["path_rms_m"]["ci95"] == [None, None]

@@ -41,6 +41,7 @@ from daemon.tools.sim.routes import route_length_m
 STORE_NAME = "drives.jsonl"
 TRACES_DIR = "traces"
 _STANDSTILL_MARGIN_S = 30.0
+_CAP_FACTOR = 8.0
 _SOURCE_SUFFIXES = (".py", ".dbc", ".yaml")
 
 
@@ -81,9 +82,7 @@ class Experiment:
         points: NDArray[np.float64],
         plot_seed: int | None,
     ) -> list[DriveJob]:
-        slowest_mps = min(v_m_mps(v, reading.units) for v in reading.v_m)
-        # Generous: the slowest v_m at a crawl, plus start-up and settling.
-        duration_s = _STANDSTILL_MARGIN_S + 4.0 * route_length_m(points) / min(1.0, slowest_mps)
+        length_m = route_length_m(points)
         out: list[DriveJob] = []
         for v_m in reading.v_m:
             speed_mps = v_m_mps(v_m, reading.units)
@@ -95,6 +94,7 @@ class Experiment:
                 whill = reading_whill(speed_mps, reading.units, cfg)
                 for driver in self.drivers:
                     params = population.driver_params(population.PROFILES[driver], speed_mps)
+                    duration_s = drive_cap_s(length_m, speed_mps * params.cruise_fraction)
                     for seed in self.seeds:
                         out.append(
                             DriveJob(
@@ -130,6 +130,14 @@ class Experiment:
             "config": self.config_path,
             "user_overrides": list(self.user_overrides),
         }
+
+
+def drive_cap_s(length_m: float, cruise_mps: float) -> float:
+    """How long a drive may take before it is cut off (and reported not finished): the route
+    at an eighth of the driver's cruise speed (at most 1 m/s), plus start-up and settling.
+    Generous, so that a novice who lets go again and again still arrives; a drive that is cut
+    off is a result (``finished`` false), never a hang."""
+    return _STANDSTILL_MARGIN_S + _CAP_FACTOR * length_m / min(1.0, cruise_mps)
 
 
 def job_key(reading: Reading, route: str, v_m: float, driver: str, seed: int, assist: bool) -> str:

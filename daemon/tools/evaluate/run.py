@@ -69,11 +69,11 @@ from daemon.tools.sim.routes import load_route_csv
 from daemon.tools.sim.simulation import make_route
 
 PAPER_ROUTES = ("viviani", "spiral")
-DEFAULT_ROUTES = PAPER_ROUTES
+DEFAULT_ROUTES = ("viviani",)
 DEFAULT_V_M = (3.5,)
-"""The default run's cells (no --full, no grid flags): both routes at the paper's top v_m,
-every reported profile, ``DEFAULT_SEEDS`` seeds; under 10 minutes on two cores
-(docs/evaluation.md, "Cost")."""
+"""The default run's cells (no --full, no grid flags): the figure-eight at the paper's top
+v_m (3.5 km/h in the default reading), every reported profile, ``DEFAULT_SEEDS`` seeds:
+about 4 CPU seconds a drive, 3.5 minutes on two idle cores (docs/evaluation.md, "Cost")."""
 DEFAULT_SEEDS = 5
 DEFAULT_UNITS: SpeedUnits = "kmh"
 

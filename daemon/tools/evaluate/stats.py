@@ -10,8 +10,11 @@ speed reading, driven once without assistance and once with (``pair_key``). For 
   are one number (the means share their count), so one function computes both;
 - a **bootstrap 95 % interval** of that ratio (percentile method, ``BOOTSTRAP_RESAMPLES``
   resamples of the pairs with replacement, seeded per group and metric so every run gives
-  the same interval). A group that pools several cells (routes x v_m, or profiles) is
-  resampled *within* each cell (stratified), so every resample keeps the design's balance;
+  the same interval). A group that pools several cells (route x scale x v_m) is resampled
+  *within* each cell (stratified), so every resample keeps the design's balance; the
+  profiles of a cell are resampled together, as the sample of people they stand for. A
+  cell with fewer than ``MIN_STRATUM_PAIRS`` pairs has no spread to resample, so no
+  interval is given (null) rather than one that is too narrow;
 - a **Wilcoxon signed-rank test** of the paired differences d = with - without (two-sided).
   Zeros are kept in the ranking and then dropped (Pratt 1959), the right treatment for
   small integer counts where many pairs tie at 0. Without zeros or ties and with at most
@@ -55,6 +58,8 @@ METRICS = (*MEAN_METRICS, *RATE_METRICS)
 BOOTSTRAP_RESAMPLES = 4000
 BOOTSTRAP_SEED = 0x57A75
 CONFIDENCE = 0.95
+MIN_STRATUM_PAIRS = 2
+"""A stratum with fewer pairs has no spread to resample: no interval (null) is given."""
 EXACT_MAX_PAIRS = 25
 """Up to this many non-zero, untied differences the exact null distribution is used (its
 counts reach 2^25; beyond, the normal approximation is within 0.001 of it)."""
@@ -247,11 +252,15 @@ def metric_summary(
 ) -> dict[str, Any]:
     """One metric of one group: the ratio, its interval and the signed-rank test."""
     strata = _strata(pairs, metric, by)
+    smallest = min((s.without.size for s in strata), default=0)
     without = np.concatenate([s.without for s in strata]) if strata else np.empty(0)
     with_ = np.concatenate([s.with_ for s in strata]) if strata else np.empty(0)
     n = int(without.size)
     ratio = ratio_of_sums(float(without.sum()), float(with_.sum()))
-    interval = bootstrap_ratio(strata, seed, resamples)
+    if smallest >= MIN_STRATUM_PAIRS:
+        interval = bootstrap_ratio(strata, seed, resamples)
+    else:  # a one-pair cell resamples to itself: the interval would be too narrow
+        interval = Interval(math.nan, math.nan, 0)
     test = wilcoxon_signed_rank((with_ - without).tolist())
     out: dict[str, Any] = {
         "kind": "rate" if metric in RATE_METRICS else "mean",
@@ -264,6 +273,7 @@ def metric_summary(
     out.update(
         ratio=_none_if_nan(ratio),
         ci95=[_none_if_nan(interval.low), _none_if_nan(interval.high)],
+        smallest_stratum=smallest,
         undefined_resamples=interval.undefined_resamples,
         wilcoxon={
             "pairs": test.pairs,
@@ -304,11 +314,12 @@ CELL_FIELDS = ("route", "route_scale", "v_m")
 def reading_summary(
     pairs: Sequence[tuple[Mapping[str, Any], ...]], resamples: int = BOOTSTRAP_RESAMPLES
 ) -> dict[str, Any]:
-    """One speed reading's pairs: pooled over every profile (stratified by profile and
-    cell), per profile (stratified by cell) and per cell (stratified by profile)."""
+    """One speed reading's pairs: pooled over every profile and per profile, each
+    stratified by cell (route, scale, v_m; the profiles of a cell are resampled together,
+    as a sample of people), and per cell (one stratum)."""
     units = pairs[0][0].get("speed_units") if pairs else None
     drivers = list(dict.fromkeys(w.get("driver") for w, _ in pairs))
-    pooled = group_summary(f"{units}/pooled", pairs, ("driver", *CELL_FIELDS), resamples)
+    pooled = group_summary(f"{units}/pooled", pairs, CELL_FIELDS, resamples)
     per_profile = {
         str(d): group_summary(
             f"{units}/driver/{d}",
@@ -324,7 +335,7 @@ def reading_summary(
         members = [p for p in pairs if tuple(p[0].get(k) for k in CELL_FIELDS) == cell]
         label = f"{units}/cell/{'/'.join(str(c) for c in cell)}"
         entry = dict(zip(CELL_FIELDS, cell, strict=True))
-        entry.update(group_summary(label, members, ("driver",), resamples))
+        entry.update(group_summary(label, members, (), resamples))
         per_cell.append(entry)
     return {
         "speed_units": units,
@@ -351,7 +362,9 @@ def stats_document(
                 "resamples": resamples,
                 "seed": BOOTSTRAP_SEED,
                 "confidence": CONFIDENCE,
-                "interval": "percentile, pairs resampled within each stratum",
+                "interval": "percentile, pairs resampled within each stratum (a cell: route, "
+                "route scale, v_m); none (null) when a stratum has fewer than "
+                f"{MIN_STRATUM_PAIRS} pairs",
             },
             "wilcoxon": {
                 "differences": "with - without",
@@ -376,6 +389,7 @@ __all__ = [
     "EXACT_MAX_PAIRS",
     "MEAN_METRICS",
     "METRICS",
+    "MIN_STRATUM_PAIRS",
     "PAIR_FIELDS",
     "RATE_METRICS",
     "STATS_SCHEMA",

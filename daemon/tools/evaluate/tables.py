@@ -144,9 +144,15 @@ def _ratio_table(means: Sequence[Mapping[str, Any]], unit: str) -> list[str]:
     return lines
 
 
+def _p(value: float | None) -> str:
+    if value is not None and value < 0.001:
+        return "<0.001"
+    return fmt(value, 3)
+
+
 def _stat_cell(m: Mapping[str, Any]) -> str:
     lo, hi = m["ci95"]
-    return f"{fmt(m['ratio'])} [{fmt(lo)}, {fmt(hi)}] p={fmt(m['p_holm'], 3)}"
+    return f"{fmt(m['ratio'])} [{fmt(lo)}, {fmt(hi)}] p={_p(m['p_holm'])}"
 
 
 def _stats_table(first: str, groups: Sequence[tuple[str, Mapping[str, Any]]]) -> list[str]:
