@@ -145,9 +145,17 @@ def plot_summary(rows: Sequence[Mapping[str, Any]], path: Path, unit: str = "m/s
         ax.set_xlabel(f"v_m [{unit}]")
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    # Speed-matched view: a controller that only slowed the chair down would put its points
-    # on the same curve as the unassisted ones, just further left.
-    ax = axes[-1]
+    _speed_matched(axes[-1], rows, routes)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _speed_matched(ax: Any, rows: Sequence[Mapping[str, Any]], routes: Sequence[str]) -> None:
+    """Path error against the drive's mean speed, one point per drive: a controller that
+    only slowed the chair down would put its points on the unassisted ones' curve, further
+    left."""
     for route in routes:
         for assist, marker in ((False, "o"), (True, "s")):
             pts = [
@@ -168,10 +176,6 @@ def plot_summary(rows: Sequence[Mapping[str, Any]], path: Path, unit: str = "m/s
     ax.set_ylabel("path error RMS [m] (one point per drive)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def write_plots(

@@ -372,7 +372,15 @@ def main(args: argparse.Namespace) -> int:
         _progress(done, total, o)
 
     start = time.monotonic()
-    ran = run_jobs(jobs, workers, store, progress)
+    try:
+        ran = run_jobs(jobs, workers, store, progress)
+    except KeyboardInterrupt:
+        print(
+            f"wheelassist evaluate: interrupted; {len(store.done)} of {len(jobs)} drives are "
+            f"stored in {store.path}: the same command resumes",
+            file=sys.stderr,
+        )
+        raise
     wall_s = time.monotonic() - start
     rows = [store.done[j.key] for j in jobs]
     stats = _stats(rows, experiment, reading_notes)
