@@ -41,9 +41,20 @@ def test_a_last_fall_far_from_the_finish_is_an_effort() -> None:
     assert effort_count_en_route(forward, xy, FINISH) == 1 == effort_count(forward)
 
 
-def test_a_fall_followed_by_more_driving_is_an_effort() -> None:
-    # Near the finish, but the stick comes back out (a crawl at 0.3 that never re-arms).
-    forward, xy = _along([0.0, 1.0, 0.0, 0.3, 0.3, 0.0], [8.0, 9.0, 9.2, 9.5, 9.9, 10.0])
+def test_a_small_push_after_the_last_fall_is_still_the_arrival() -> None:
+    # A tremor driver lets go 0.8 m short, then rolls the rest at 0.15 (never re-arming).
+    forward, xy = _along([0.0, 1.0, 0.0, 0.15, 0.15, 0.0], [8.0, 9.0, 9.2, 9.5, 9.9, 10.0])
+    assert effort_count(forward) == 1
+    assert effort_count_en_route(forward, xy, FINISH) == 0
+
+
+def test_a_fall_at_the_end_point_with_the_route_still_to_drive_is_an_effort() -> None:
+    # A figure-eight passes its end point half-way: a let-go there, then a crawl at 0.4
+    # (never re-arming) all the way round, is an effort, not the arrival.
+    x = [9.0, 10.0, 10.0, 6.0, 2.0, 6.0, 9.9]
+    y = [0.0, 0.0, 0.0, 3.0, 0.0, -3.0, 0.0]
+    forward = np.array([1.0, 1.0, 0.0, 0.4, 0.4, 0.4, 0.0])
+    xy = np.column_stack((x, y))
     assert effort_count(forward) == 1
     assert effort_count_en_route(forward, xy, FINISH) == 1
 
@@ -54,6 +65,9 @@ def test_the_arrival_radius_is_inclusive_and_bounded() -> None:
     beyond = np.array([[10.0 - ARRIVAL_RADIUS_M - 0.01, 0.0]] * 2)
     assert effort_count_en_route(forward, at_edge, FINISH) == 0
     assert effort_count_en_route(forward, beyond, FINISH) == 1
+    # Close enough, but a whole radius driven after the fall: not the arrival.
+    rolled = np.array([[9.5, 0.0], [9.5 - ARRIVAL_RADIUS_M, 0.0]])
+    assert effort_count_en_route(forward, rolled, FINISH) == 1
 
 
 def test_no_falls_and_mismatched_lengths() -> None:

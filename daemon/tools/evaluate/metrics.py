@@ -21,9 +21,11 @@ forward, side, mode`` rows) and a route polyline; nothing here knows about the d
   >= 0.5 again before the next fall counts).
 - ``effort_count_en_route``: the same count without the arrival. A drive that reaches the
   finish with the stick pushed ends with one fall that is no effort (the driver is done): the
-  last fall is left out when the stick stays at or below 0.05 from it to the end of the trace
-  and the chair is then within ``ARRIVAL_RADIUS_M`` of the route's last point. Counting it
-  adds one to every drive with and without, which pulls every with/without ratio toward 1.
+  last fall is left out when the chair is then within ``ARRIVAL_RADIUS_M`` of the route's
+  last point and moves less than that after it (a small push to roll the last few
+  centimetres is still the arrival; a figure-eight passes its end point half-way, with half
+  the route still to drive). Counting it adds one to every drive with and without, which
+  pulls every with/without ratio toward 1.
 - ``drive_time_s``: from the first sample moving faster than ``moving_mps`` to the last.
 """
 
@@ -41,10 +43,10 @@ EFFORT_HIGH = 0.5
 EFFORT_LOW = 0.05
 MOVING_MPS = 0.05
 ARRIVAL_RADIUS_M = 2.0
-"""A last fall this close to the route's end is the arrival (``effort_count_en_route``): the
-driver lets go within their finish radius (0.4 m) as they see it, a reaction delay and a
-stick lag late (0.25 s + 0.36 s to fall from 1 to 0.05), at most ~1.5 m further at the
-speeds the plan allows into the finish."""
+"""A last fall this close to the route's end, with less than this driven after it, is the
+arrival (``effort_count_en_route``): the driver lets go within their finish radius (0.4 m)
+as they see it, a reaction delay and a stick lag late (0.25 s + 0.36 s to fall from 1 to
+0.05), at most ~1.5 m further at the speeds the plan allows into the finish."""
 
 
 def _as_1d(values: ArrayLike) -> FloatArray:
@@ -87,8 +89,8 @@ def effort_count_en_route(
     low: float = EFFORT_LOW,
 ) -> int:
     """``effort_count`` without the arrival (module docstring): the last fall is left out
-    when ``forward`` stays <= ``low`` from it to the end and the chair's position (``xy``,
-    (k, 2), the same samples) there is within ``arrival_radius_m`` of ``finish_xy``."""
+    when the chair's position (``xy``, (k, 2), the same samples) there is within
+    ``arrival_radius_m`` of ``finish_xy`` and the path driven after it is shorter than that."""
     f = _as_1d(forward)
     pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     if pts.shape[0] != f.size:
@@ -97,11 +99,11 @@ def effort_count_en_route(
     if not falls:
         return 0
     last = falls[-1]
-    rest = f[last:]
-    rest = rest[np.isfinite(rest)]
-    at_rest = bool(np.all(rest <= low))
     gap_m = float(np.hypot(*(pts[last] - np.asarray(finish_xy, dtype=np.float64).reshape(2))))
-    arrived = at_rest and math.isfinite(gap_m) and gap_m <= arrival_radius_m
+    after = pts[last:]
+    after = after[np.all(np.isfinite(after), axis=1)]
+    driven_m = float(np.sum(np.hypot(*np.diff(after, axis=0).T))) if after.shape[0] > 1 else 0.0
+    arrived = math.isfinite(gap_m) and gap_m <= arrival_radius_m and driven_m < arrival_radius_m
     return len(falls) - 1 if arrived else len(falls)
 
 
