@@ -342,8 +342,8 @@ def _add_evaluate(add_parser: AddParser) -> None:
         default=None,
         metavar="V",
         help="the paper's maximum speed v_m in m/s or km/h, as --speed-units reads it, to "
-        "drive at (repeatable; default: 3.5 on the figure-eight, or the paper's five on both "
-        "routes with --full; docs/evaluation.md)",
+        "drive at (repeatable; default: 3.5 on the figure-eight; --full: 1, 2 and 3.5 on "
+        "both routes; docs/evaluation.md)",
     )
     _add_evaluate_readings(p)
     p.add_argument(
@@ -420,7 +420,7 @@ def _add_evaluate_grid(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--full",
         action="store_true",
-        help="every route x the paper's v_m x both speed readings x the reported profiles "
+        help="both routes x v_m 1, 2 and 3.5 x both speed readings x the reported profiles "
         "(resumable; docs/evaluation.md for its cost)",
     )
     p.add_argument(

@@ -300,7 +300,7 @@ def test_which_grid_the_flags_choose(route_file: Path) -> None:
     assert default.readings[0].v_m == (3.5,) and default.readings[0].units == "kmh"
     full = experiment_from_args(_args("--full"), base)
     assert [r.units for r in full.readings] == ["kmh", "mps"]
-    assert all(r.v_m == (1.0, 2.0, 2.5, 3.0, 3.5) for r in full.readings)
+    assert all(r.v_m == (1.0, 2.0, 3.5) for r in full.readings)
     assert [name for name, _ in full.routes] == ["viviani", "spiral"]
     assert [r.route_scale for r in full.readings] == [0.5, 1.0]
     assert full.drivers == population.REPORTED and len(full.seeds) >= 5

@@ -74,6 +74,10 @@ DEFAULT_V_M = (3.5,)
 """The default run's cells (no --full, no grid flags): the figure-eight at the paper's top
 v_m (3.5 km/h in the default reading), every reported profile, ``DEFAULT_SEEDS`` seeds:
 about 4 CPU seconds a drive, 3.5 minutes on two idle cores (docs/evaluation.md, "Cost")."""
+FULL_V_M = (PAPER_V_M[0], PAPER_V_M[1], PAPER_V_M[-1])
+"""The v_m of --full, in each reading's units: the paper's lowest, middle and top. All five
+would be ~2.4 h on two idle cores (about 170 CPU s per profile x seed x arm, measured);
+these three ~1.5 h (docs/evaluation.md, "Resuming, and the cost")."""
 DEFAULT_SEEDS = 5
 DEFAULT_UNITS: SpeedUnits = "kmh"
 
@@ -112,7 +116,7 @@ def _readings(args: argparse.Namespace, builtin_only: bool, base: Config) -> tup
         SPEED_UNITS if args.full else (args.speed_units or DEFAULT_UNITS,)
     )
     if args.full:
-        v_ms: tuple[float, ...] = PAPER_V_M
+        v_ms: tuple[float, ...] = FULL_V_M
     else:
         v_ms = tuple(dict.fromkeys(args.v_m or DEFAULT_V_M))
     bad = [v for v in v_ms if not (math.isfinite(v) and v > 0.0)]
@@ -410,6 +414,7 @@ __all__ = [
     "DEFAULT_ROUTES",
     "DEFAULT_SEEDS",
     "DEFAULT_V_M",
+    "FULL_V_M",
     "PAPER_ROUTES",
     "REQUIRED_KEYS",
     "RESULTS_SCHEMA",
