@@ -77,16 +77,16 @@ _ALL: tuple[DriverProfile, ...] = (
         "a novice without preview who lets go in steering trouble (tuning only)",
         "tuning",
         **_NOVICE,
-        reaction_delay_s=0.4,
+        reaction_delay_s=0.45,
         stick_lag_s=0.16,
         stick_noise_std=0.05,
-        side_per_rad=1.2,
-        overcorrection_per_mps=0.5,
-        lookahead_base_m=0.9,
-        lookahead_time_s=0.4,
+        side_per_rad=0.65,
+        overcorrection_per_mps=0.25,
+        lookahead_base_m=1.2,
+        lookahead_time_s=0.6,
         cruise_fraction=0.9,
-        trouble_heading_rad=0.75,
-        trouble_lateral_m=0.55,
+        trouble_heading_rad=1.0,
+        trouble_lateral_m=0.6,
         reaim_s=1.6,
     ),
     # ---------------------------------------------------------------- reported
@@ -99,8 +99,8 @@ _ALL: tuple[DriverProfile, ...] = (
         stick_noise_std=0.02,
         side_per_rad=1.2,
         overcorrection_per_mps=0.15,
-        lookahead_base_m=1.4,
-        lookahead_time_s=0.8,
+        lookahead_base_m=0.9,
+        lookahead_time_s=0.5,
         comfort_lateral_mps2=1.5,
         comfort_decel_mps2=1.0,
         speed_preview_s=1.2,
@@ -119,13 +119,15 @@ _ALL: tuple[DriverProfile, ...] = (
     ),
     _profile(
         "older-adult",
-        "an older user: choice-reaction delay, slower hand, previews bends",
+        "an older user: choice-reaction delay, slower hand, gentle gain, previews bends",
         "reported",
         reaction_delay_s=0.5,
         stick_lag_s=0.2,
         stick_noise_std=0.05,
-        side_per_rad=0.9,
-        overcorrection_per_mps=0.3,
+        side_per_rad=0.6,
+        overcorrection_per_mps=0.15,
+        lookahead_base_m=1.6,
+        lookahead_time_s=0.8,
         comfort_lateral_mps2=1.0,
         speed_preview_s=1.0,
     ),
@@ -134,8 +136,8 @@ _ALL: tuple[DriverProfile, ...] = (
         "a nervous driver: high gain, strong over-correction at speed, short look-ahead",
         "reported",
         reaction_delay_s=0.3,
-        side_per_rad=1.6,
-        overcorrection_per_mps=0.8,
+        side_per_rad=1.3,
+        overcorrection_per_mps=0.6,
         lookahead_base_m=0.7,
         lookahead_time_s=0.4,
         stick_noise_std=0.05,
@@ -153,7 +155,7 @@ _ALL: tuple[DriverProfile, ...] = (
     ),
     _profile(
         "essential-tremor",
-        "a user with moderate essential tremor (6 Hz) who previews bends",
+        "a user with a mild essential tremor (6 Hz) who previews bends",
         "reported",
         reaction_delay_s=0.3,
         stick_lag_s=0.14,
@@ -172,7 +174,10 @@ _ALL: tuple[DriverProfile, ...] = (
         tremor_hz=4.5,
         stick_noise_std=0.04,
         cruise_fraction=0.85,
-        side_per_rad=0.9,
+        side_per_rad=0.5,
+        overcorrection_per_mps=0.1,
+        lookahead_base_m=1.8,
+        lookahead_time_s=0.9,
         comfort_lateral_mps2=0.9,
         speed_preview_s=0.6,
     ),
@@ -183,12 +188,12 @@ _ALL: tuple[DriverProfile, ...] = (
         **_NOVICE,
         reaction_delay_s=0.35,
         stick_lag_s=0.15,
-        stick_noise_std=0.05,
-        side_per_rad=1.3,
-        overcorrection_per_mps=0.6,
-        lookahead_base_m=0.8,
-        lookahead_time_s=0.4,
-        trouble_heading_rad=0.7,
+        stick_noise_std=0.04,
+        side_per_rad=0.8,
+        overcorrection_per_mps=0.25,
+        lookahead_base_m=1.0,
+        lookahead_time_s=0.6,
+        trouble_heading_rad=1.0,
         trouble_lateral_m=0.5,
         reaim_s=1.5,
     ),
@@ -199,15 +204,15 @@ _ALL: tuple[DriverProfile, ...] = (
         **_NOVICE,
         reaction_delay_s=0.4,
         stick_lag_s=0.15,
-        stick_noise_std=0.05,
+        stick_noise_std=0.04,
         tremor_amplitude=0.06,
         tremor_hz=5.0,
-        side_per_rad=1.2,
-        overcorrection_per_mps=0.5,
-        lookahead_base_m=0.9,
-        lookahead_time_s=0.4,
-        trouble_heading_rad=0.8,
-        trouble_lateral_m=0.6,
+        side_per_rad=0.7,
+        overcorrection_per_mps=0.25,
+        lookahead_base_m=1.1,
+        lookahead_time_s=0.6,
+        trouble_heading_rad=1.1,
+        trouble_lateral_m=0.7,
         reaim_s=1.8,
     ),
     _profile(
@@ -219,12 +224,12 @@ _ALL: tuple[DriverProfile, ...] = (
         stick_lag_s=0.2,
         stick_noise_std=0.04,
         cruise_fraction=0.85,
-        side_per_rad=1.0,
-        overcorrection_per_mps=0.4,
-        lookahead_base_m=1.0,
-        lookahead_time_s=0.5,
-        trouble_heading_rad=0.6,
-        trouble_lateral_m=0.45,
+        side_per_rad=0.45,
+        overcorrection_per_mps=0.1,
+        lookahead_base_m=1.6,
+        lookahead_time_s=0.8,
+        trouble_heading_rad=0.9,
+        trouble_lateral_m=0.6,
         reaim_s=2.0,
     ),
 )
@@ -249,6 +254,21 @@ _GROUPS: Mapping[str, tuple[str, ...]] = MappingProxyType(
 def driver_params(profile: DriverProfile, v_m_mps: float) -> HumanDriverParams:
     """The profile's habits for a run at v_m (the only field a run changes)."""
     return dataclasses.replace(profile.params, v_m_mps=v_m_mps)
+
+
+def habits_text(profile: DriverProfile) -> str:
+    """The profile's habits that differ from the reference driver's, as ``field=value`` in
+    field order (``v_m_mps`` left out: a run sets it); "" for the reference itself."""
+    today = HumanDriverParams()
+    parts = []
+    for field in dataclasses.fields(HumanDriverParams):
+        value = getattr(profile.params, field.name)
+        if field.name == "v_m_mps" or value == getattr(today, field.name):
+            continue
+        parts.append(
+            f"{field.name}={str(value).lower() if isinstance(value, bool) else f'{value:g}'}"
+        )
+    return ", ".join(parts)
 
 
 def select(spec: str) -> tuple[str, ...]:
@@ -286,5 +306,6 @@ __all__ = [
     "TUNING",
     "DriverProfile",
     "driver_params",
+    "habits_text",
     "select",
 ]
