@@ -86,14 +86,16 @@ def seed_count(text: str) -> int:
 
 
 def v_m_mps(text: str) -> float:
-    """The paper's v_m: a finite speed > 0, at most the ceiling the offline tools may lift
-    ``limits.max_forward_mps`` to (the envelope ``evaluate`` lifts to v_m cannot go further)."""
+    """The paper's v_m, in the units ``evaluate --speed-units`` reads it in: a finite number
+    > 0, at most the ceiling the offline tools may lift ``limits.max_forward_mps`` to in m/s
+    (the envelope the m/s reading lifts to v_m cannot go further; the paper's top, 3.5, is
+    also its top in km/h, and ``evaluate`` refuses a km/h v_m above the chair's limit)."""
     hi = _max_forward_hi_mps()
     value = _float(text)
     if value is None or not (math.isfinite(value) and 0.0 < value <= hi):
         raise argparse.ArgumentTypeError(
-            f"expected a finite speed in m/s > 0 (at most {hi:g}, the simulation's ceiling of "
-            f"limits.max_forward_mps), got {text!r}"
+            f"expected a finite v_m > 0 in m/s or km/h (at most {hi:g}, the simulation's "
+            f"ceiling of limits.max_forward_mps in m/s), got {text!r}"
         )
     return value
 

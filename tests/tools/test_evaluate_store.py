@@ -102,6 +102,15 @@ def test_a_line_cut_short_is_dropped_and_its_drive_run_again(tmp_path: Path) -> 
     assert len(lines) == 5 and all(json.loads(line) for line in lines)
 
 
+def test_an_empty_store_is_a_new_one(tmp_path: Path) -> None:
+    experiment = _experiment()
+    jobs = _jobs(experiment)
+    (tmp_path / STORE_NAME).write_bytes(b"")
+    store = DriveStore(tmp_path, identity(experiment, jobs))
+    assert store.done == {}
+    assert json.loads((tmp_path / STORE_NAME).read_text())["experiment"]["drives"] == 4
+
+
 def test_a_damaged_line_inside_the_store_is_refused(tmp_path: Path) -> None:
     experiment = _experiment()
     jobs = _jobs(experiment)

@@ -238,9 +238,10 @@ class DriveStore:
         self.costs: dict[str, tuple[float, float]] = {}
         if fresh:
             self._discard()
-        if self.path.exists():
+        if self.path.exists() and self.path.stat().st_size > 0:
             self._load(ident)
-        else:
+        else:  # new, or created by a run that died before its first line was written
+            self.path.unlink(missing_ok=True)
             self._append({"experiment": ident})
 
     def _discard(self) -> None:
