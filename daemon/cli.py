@@ -323,14 +323,15 @@ def _add_replay(add_parser: AddParser) -> None:
 
 
 def _add_evaluate(add_parser: AddParser) -> None:
-    p = add_parser("evaluate", help="re-create the paper's experiment with a simulated driver")
+    p = add_parser("evaluate", help="re-create the paper's experiment with simulated drivers")
     _add_config_args(p)
     p.add_argument(
         "--route",
         action="append",
         choices=("viviani", "spiral"),
         default=None,
-        help="a built-in route to drive (repeatable; default: both, unless --route-file)",
+        help="a built-in route to drive (repeatable; default: viviani, both with --full; "
+        "none with --route-file)",
     )
     p.add_argument("--route-file", metavar="CSV", help="waypoints, header x_m,y_m")
     p.add_argument(
@@ -340,16 +341,18 @@ def _add_evaluate(add_parser: AddParser) -> None:
         action="append",
         default=None,
         metavar="V",
-        help="the paper's maximum speed v_m in m/s to drive at (repeatable; default: the "
-        "paper's speeds, docs/evaluation.md)",
+        help="the paper's maximum speed v_m in m/s or km/h, as --speed-units reads it, to "
+        "drive at (repeatable; default: 3.5 on the figure-eight; --full: 1, 2 and 3.5 on "
+        "both routes; docs/evaluation.md)",
     )
+    _add_evaluate_readings(p)
     p.add_argument(
         "--seeds",
         type=ca.seed_count,
-        default=3,
+        default=None,
         metavar="N",
-        help="driver seeds per route and v_m, each one drive with and one without assistance "
-        "(default: 3)",
+        help="driver seeds per route and v_m and profile, each one drive with and one "
+        "without assistance (default: 5)",
     )
     p.add_argument(
         "--seed-offset",
@@ -358,13 +361,14 @@ def _add_evaluate(add_parser: AddParser) -> None:
         metavar="K",
         help="the first seed: seeds K to K+N-1 (default: 0)",
     )
+    _add_evaluate_grid(p)
     p.add_argument(
         "--out",
         type=ca.output_dir,
         metavar="DIR",
         default="out/evaluate",
-        help="write results.json, results.md and the plots here, created if missing "
-        "(default: out/evaluate)",
+        help="write results.json, stats.json, results.md, drives.jsonl and the plots here, "
+        "created if missing; a rerun resumes the drives stored there (default: out/evaluate)",
     )
     p.add_argument(
         "--no-plots",
@@ -372,13 +376,58 @@ def _add_evaluate(add_parser: AddParser) -> None:
         help="no PNG plots (they need matplotlib, the 'plots' extra)",
     )
 
-    def plots_available(args: argparse.Namespace) -> None:
-        """The plots need matplotlib: refused now, not after every drive has run."""
+    def check(args: argparse.Namespace) -> None:
+        """Refused now, not after every drive has run: --full with a grid flag it replaces,
+        and the plots without matplotlib."""
+        clash = ca.full_grid_clash(args)
+        if clash is not None:
+            p.error(clash)
         problem = None if args.no_plots else ca.extra_problem(ca.PLOTS)
         if problem is not None:
             p.error(f"{problem}; or pass --no-plots to skip the plots")
 
-    p.set_defaults(handler=_cmd_evaluate, finish=plots_available)
+    p.set_defaults(handler=_cmd_evaluate, finish=check)
+
+
+def _add_evaluate_readings(p: argparse.ArgumentParser) -> None:
+    """``evaluate``'s speed reading, route scale and driver profiles."""
+    p.add_argument(
+        "--speed-units",
+        choices=ca.SPEED_UNITS,
+        default=None,
+        help="read v_m as km/h (the chair's speeds, nothing lifted) or as m/s (the limits "
+        "lifted for the experiment only); default: kmh; --full runs both",
+    )
+    p.add_argument(
+        "--route-scale",
+        type=ca.route_scale,
+        default=None,
+        metavar="S",
+        help="scale the routes by S (default: 0.5 for kmh, an HTC Vive floor; 1 for mps "
+        "and for a --route-file)",
+    )
+    p.add_argument(
+        "--drivers",
+        default=None,
+        metavar="SPEC",
+        help="driver profiles: reported, tuning, all, reference or NAME,NAME (default: "
+        "reported; reference alone when --route/--route-file, --v-m and --seeds are given)",
+    )
+
+
+def _add_evaluate_grid(p: argparse.ArgumentParser) -> None:
+    """``evaluate``'s whole-experiment flags: --full and --fresh."""
+    p.add_argument(
+        "--full",
+        action="store_true",
+        help="both routes x v_m 1, 2 and 3.5 x both speed readings x the reported profiles "
+        "(resumable; docs/evaluation.md for its cost)",
+    )
+    p.add_argument(
+        "--fresh",
+        action="store_true",
+        help="discard the drives stored in DIR from an earlier run instead of resuming",
+    )
 
 
 def _add_bench(add_parser: AddParser) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 from pathlib import Path
@@ -12,16 +13,9 @@ import pytest
 from daemon.cli import main
 from daemon.config.settings import load_config
 from daemon.exitcodes import ExitCode
-from daemon.tools.evaluate.run import (
-    REQUIRED_KEYS,
-    RESULTS_SCHEMA,
-    group_means,
-    lifted_overrides,
-    lifted_whill,
-    ratio,
-    results_markdown,
-    stop_accounting,
-)
+from daemon.tools.evaluate.drive import REQUIRED_KEYS, RESULTS_SCHEMA, stop_accounting
+from daemon.tools.evaluate.speeds import lifted_overrides, lifted_whill
+from daemon.tools.evaluate.tables import group_means, ratio, results_markdown
 from daemon.tools.sim.simulation import SimResult, StopRecord
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -45,8 +39,9 @@ def route_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return short_route(tmp_path_factory.mktemp("route"))
 
 
-def _run(route_file: Path, out: Path, *extra: str) -> int:
-    argv = ["evaluate", "--route-file", str(route_file), "--v-m", "2", "--seeds", "1"]
+def _run(route_file: Path, out: Path, *extra: str, units: str = "mps", v_m: str = "2") -> int:
+    argv = ["evaluate", "--route-file", str(route_file), "--v-m", v_m, "--seeds", "1"]
+    argv += ["--speed-units", units]
     return main([*argv, "--seed-offset", "5", "--out", str(out), *extra])
 
 
@@ -63,7 +58,9 @@ def test_end_to_end_no_plots(
     for row in rows:
         assert set(REQUIRED_KEYS) <= set(row)
         assert row["route"] == "short"
-        assert row["v_m"] == 2.0
+        assert row["v_m"] == 2.0 and row["v_m_mps"] == 2.0 and row["speed_units"] == "mps"
+        assert row["route_scale"] == 1.0  # a route file's metres are its own
+        assert row["driver"] == "reference"  # explicit route, v_m and seeds: today's driver
         assert row["seed"] == 5
         assert row["finished"] is True
         assert isinstance(row["effort_count"], int)
@@ -71,6 +68,11 @@ def test_end_to_end_no_plots(
         assert row["limit_violations"] == 0
         assert row["max_speed_mps"] > 1.67  # the lift worked: faster than a WHILL may go
         assert row["max_speed_mps"] <= 2.0 + 1e-3  # and the envelope held at v_m
+        assert 0 < row["ticks_driving"] < row["ticks"]
+        for limit, n in row["clip_ticks"].items():
+            assert 0 <= row["clip_ticks_driving"][limit] <= n <= row["ticks"]
+        assert row["effort_count_en_route"] <= row["effort_count"]
+        assert row["trouble_releases"] == 0  # the reference driver never lets go for trouble
     by_assist = {row["assist"]: row for row in rows}
     assert set(by_assist) == {False, True}
     assert by_assist[False]["n"] == 1.0
@@ -78,7 +80,44 @@ def test_end_to_end_no_plots(
     assert not list(out.glob("*.png"))
     table = (out / "results.md").read_text()
     assert "| short | 2 | without |" in table and "| short | 2 | with |" in table
-    assert "6 km/h" in capsys.readouterr().out  # it says that it lifted the limits
+    said = capsys.readouterr().out
+    assert "6 km/h" in said and "LIFTED" in said  # it says that it lifted the limits
+    assert "Speed reading mps" in table and "LIFTED" in table
+    meta = json.loads((out / "experiment.json").read_text())
+    (reading,) = meta["readings"]
+    assert reading["lifted"] is True and reading["route_scale"] == 1.0
+    assert json.loads((out / "stats.json").read_text())["readings"][0]["lifted"] is True
+
+
+@pytest.mark.integration  # a whole evaluation: drives, metrics, tables
+def test_the_kmh_reading_lifts_nothing(route_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ev"
+    assert _run(route_file, out, "--no-plots", units="kmh", v_m="3.5") == ExitCode.OK
+    rows = json.loads((out / "results.json").read_text())["runs"]
+    base = load_config(None)
+    for row in rows:
+        assert row["speed_units"] == "kmh" and row["v_m"] == 3.5
+        assert row["v_m_mps"] == pytest.approx(3.5 / 3.6, abs=1e-6)
+        assert row["finished"] and row["limit_violations"] == 0
+        assert row["max_speed_mps"] <= 3.5 / 3.6 + 1e-3  # full stick is v_m, in m/s
+    meta = json.loads((out / "experiment.json").read_text())
+    (reading,) = meta["readings"]
+    assert reading["lifted"] is False and "lifted_overrides" not in reading
+    assert "nothing lifted" in reading["note"]
+    assert f"{base.limits.max_forward_mps:g} m/s" in reading["note"]
+    assert "nothing lifted" in (out / "results.md").read_text()
+
+
+def test_a_kmh_v_m_above_the_chairs_limit_is_refused(
+    route_file: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "ev"
+    cap = "limits.max_forward_mps=0.5"
+    assert _run(route_file, out, "--set", cap, units="kmh", v_m="2") == ExitCode.CONFIG
+    err = capsys.readouterr().err
+    assert "--v-m 2 km/h is 0.556 m/s, above limits.max_forward_mps" in err
+    assert "--speed-units mps" in err
+    assert not (out / "drives.jsonl").exists()
 
 
 @pytest.mark.integration  # a whole evaluation: drives, metrics, tables, plots
@@ -91,7 +130,7 @@ def test_end_to_end_with_plots(route_file: Path, tmp_path: Path) -> None:
         assert (out / name).read_bytes()[:8] == PNG_MAGIC
     meta = json.loads((out / "experiment.json").read_text())
     assert meta["seeds"] == [5]
-    assert "limits.max_forward_mps=2" in meta["lifted_overrides"]["2"]
+    assert "limits.max_forward_mps=2" in meta["readings"][0]["lifted_overrides"]["2"]
 
 
 @pytest.mark.integration  # a whole evaluation: drives, metrics, tables
@@ -103,12 +142,12 @@ def test_plots_failing_after_the_drives_keep_the_results_and_say_why(
 ) -> None:
     """What the up-front check cannot see (a backend that fails as it loads, a full disk):
     status 1 and one line, the results written, no traceback."""
-    import daemon.tools.evaluate.run as evaluate_run
+    import daemon.tools.evaluate.plots as evaluate_plots
 
     def broken_backend(*_: object) -> list[Path]:
         raise ImportError("cannot load backend 'Agg'")
 
-    monkeypatch.setattr(evaluate_run, "write_plots", broken_backend)
+    monkeypatch.setattr(evaluate_plots, "write_plots", broken_backend)
     out = tmp_path / "ev"
     assert _run(route_file, out) == ExitCode.FAILURE
     err = capsys.readouterr().err
@@ -117,8 +156,9 @@ def test_plots_failing_after_the_drives_keep_the_results_and_say_why(
         "the results were"
     )
     assert "Traceback" not in err
-    assert len(json.loads((out / "results.json").read_text())) == 2
+    assert len(json.loads((out / "results.json").read_text())["runs"]) == 2
     assert (out / "results.md").exists() and (out / "experiment.json").exists()
+    assert (out / "stats.json").exists()
 
 
 def test_a_v_m_beyond_a_declared_range_is_a_config_error(
@@ -212,3 +252,60 @@ def test_stop_accounting_tells_called_off_stops_apart() -> None:
     assert stop_accounting(result, trace, deadband=0.08)["stops_late"] == 2  # 2.5 s: late
     result.finished = False
     assert stop_accounting(result, trace, deadband=0.08)["stops_late"] == 2  # never stood
+
+
+def test_full_refuses_the_flags_it_replaces(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "ev"
+    argv = ["evaluate", "--full", "--v-m", "2", "--speed-units", "mps", "--out", str(out)]
+    assert main(argv) == ExitCode.USAGE
+    err = capsys.readouterr().err
+    assert "--full runs every route, v_m and speed reading: drop --v-m, --speed-units" in err
+    assert not out.exists()
+
+
+def test_unknown_drivers_and_a_bad_route_scale_are_usage_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "ev"
+    assert main(["evaluate", "--drivers", "nobody", "--no-plots", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--drivers:" in err and "nobody" in err and "Traceback" not in err
+    assert not (out / "drives.jsonl").exists()
+    for scale in ("0", "-1", "nan", "11"):
+        assert main(["evaluate", "--route-scale", scale, "--out", str(out)]) == ExitCode.USAGE
+    assert "expected a finite route scale > 0" in capsys.readouterr().err
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    from daemon.cli import build_parser
+
+    return build_parser().parse_args(["evaluate", "--no-plots", *argv])
+
+
+def test_which_grid_the_flags_choose(route_file: Path) -> None:
+    from daemon.tools.evaluate.run import experiment_from_args
+    from daemon.tools.sim import population
+
+    base = load_config(None)
+    explicit = experiment_from_args(_args("--route", "spiral", "--v-m", "2", "--seeds", "3"), base)
+    assert explicit.drivers == (population.REFERENCE,) and explicit.seeds == (0, 1, 2)
+    (reading,) = explicit.readings
+    assert (reading.units, reading.v_m, reading.route_scale) == ("kmh", (2.0,), 0.5)
+    default = experiment_from_args(_args(), base)
+    assert default.drivers == population.REPORTED and len(default.drivers) >= 8
+    assert len(default.seeds) >= 5
+    assert [name for name, _ in default.routes] == ["viviani"]
+    assert default.readings[0].v_m == (3.5,) and default.readings[0].units == "kmh"
+    full = experiment_from_args(_args("--full"), base)
+    assert [r.units for r in full.readings] == ["kmh", "mps"]
+    assert all(r.v_m == (1.0, 2.0, 3.5) for r in full.readings)
+    assert [name for name, _ in full.routes] == ["viviani", "spiral"]
+    assert [r.route_scale for r in full.readings] == [0.5, 1.0]
+    assert full.drivers == population.REPORTED and len(full.seeds) >= 5
+    mine = experiment_from_args(_args("--route-file", str(route_file), "--v-m", "2"), base)
+    assert mine.readings[0].route_scale == 1.0  # a route file's own metres
+    assert mine.drivers == population.REPORTED  # no --seeds: not the explicit grid
+    scaled = experiment_from_args(_args("--route-scale", "0.25", "--drivers", "tuning"), base)
+    assert scaled.readings[0].route_scale == 0.25 and scaled.drivers == population.TUNING
