@@ -1,7 +1,7 @@
 """The geometric assistive controller (Tafrishi et al., ICRA 2022) and the layer that drives it.
 
-Two layers, both pure (no clock, no I/O, no module-level mutable state; the two memos of
-``with_reliance`` and ``without_heading_hold`` only reuse results of pure functions):
+Two layers, both pure (no clock, no I/O, no module-level mutable state; the memo of
+``with_reliance`` only reuses results of a pure function):
 
 1. **The paper's control law**, one function per equation: ``incircle_radius`` (EQ:HeightQCO),
    ``projection_angle`` (Eq:Finalcapparameters with Eq:FinalformulaguessSc), ``rolling_rate``
@@ -76,7 +76,7 @@ class ControllerParams:
 
     R_v: float = param(0.133, unit="m", lo=0.01, hi=1.0, doc="virtual wheel radius R_v")
     mu_r: float = param(
-        0.05, unit="1", lo=0.001, hi=1.0, doc="scaler of the minimum incircle radius R_v/mu_r"
+        1.0, unit="1", lo=0.001, hi=10.0, doc="scaler of the minimum incircle radius R_v/mu_r"
     )
     sigma: float = param(
         0.38, unit="1", lo=0.0, hi=1.0, doc="critical velocity ratio, v_c = v_m (1 - sigma)"
@@ -85,7 +85,7 @@ class ControllerParams:
         2.0, unit="m/s", lo=0.01, hi=100.0, doc="speed scale of lambda_s's decay above v_c"
     )
     lambda_t: float = param(
-        1.05, unit="1", lo=0.5, hi=1000.0, doc="divisor of lambda_s in delta = lambda_s/lambda_t"
+        2.0, unit="1", lo=0.5, hi=1000.0, doc="divisor of lambda_s in delta = lambda_s/lambda_t"
     )
     v_m: float = param(6.0 / 3.6, unit="m/s", lo=0.1, hi=10.0, doc="maximum velocity allowance v_m")
     n: float = param(
@@ -319,21 +319,24 @@ class ControllerConfig:
         doc="radial stick deadband: hypot(Forward, Side) <= this is neutral (controlled stop)",
     )
     heading_hold: bool = param(
-        True, doc="latch the heading while the stick is held straight (off in the paper preset)"
+        True,
+        doc="hold the heading the stick asks for (psi_ref integrates the user's yaw rate); "
+        "off in the paper preset",
     )
-    hold_deadband_rad: float = param(
-        0.087,
-        unit="rad",
-        lo=0.0,
-        hi=0.35,
-        doc="stick angle within this of straight ahead (or back) counts as straight",
+    hold_gain: float = param(
+        0.15,
+        unit="1",
+        lo=0.01,
+        hi=1.0,
+        doc="the heading loop's gain before the paper's zeta: dpsi = hold_gain * error "
+        "(1 = the error as is)",
     )
     hold_max_error_rad: float = param(
         0.35,
         unit="rad",
         lo=0.0,
         hi=HALF_PI,
-        doc="largest heading error heading hold corrects; the latch is dragged beyond it",
+        doc="largest heading error heading hold corrects; the reference is dragged beyond it",
     )
     zeta_linear_zone_rad: float = param(
         0.05,
@@ -358,13 +361,6 @@ DEFAULT_CONFIG = ControllerConfig()
 PAPER_CONFIG = ControllerConfig(heading_hold=False, zeta_linear_zone_rad=0.0)
 
 
-@functools.lru_cache(maxsize=16)
-def without_heading_hold(cfg: ControllerConfig) -> ControllerConfig:
-    """``dataclasses.replace(cfg, heading_hold=False)`` (validated), built once per ``cfg``:
-    the tick's configuration while the gyro is not trusted."""
-    return cfg if not cfg.heading_hold else dataclasses.replace(cfg, heading_hold=False)
-
-
 CONFIGS: dict[str, ControllerConfig] = {"paper": PAPER_CONFIG, "default": DEFAULT_CONFIG}
 
 
@@ -377,8 +373,9 @@ def preset(name: str) -> tuple[ControllerParams, ControllerConfig]:
 class ControllerState:
     """What the step carries between ticks.
 
-    ``psi_ref_rad``: the latched heading-hold reference (None while not holding);
-    ``last_valid``: the last finite blended command, the starting point of a controlled stop.
+    ``psi_ref_rad``: the heading-hold reference psi_ref (None while no heading is held: reset,
+    the next driving tick starts it at the heading the chair has); ``last_valid``: the last
+    finite blended command, the starting point of a controlled stop.
     """
 
     psi_ref_rad: float | None = None
@@ -394,7 +391,8 @@ class ControllerOutput:
     is the user-only command, ``assist`` the controller's u_c (STOP when not evaluated).
     ``phi_rad``/``dpsi_rad`` are the stick angle and heading difference used, ``n_eff`` the
     reliance actually applied (n, reduced in the spin wedge; 1 when assistance is off),
-    ``holding`` whether heading hold is latched, ``fault_reason`` empty unless ``fault``.
+    ``holding`` whether heading hold runs (a reference is held), ``fault_reason`` empty unless
+    ``fault``.
     """
 
     command: Command
@@ -447,6 +445,41 @@ def spin_weight(phi: float, cfg: ControllerConfig) -> float:
     return x * x * (3.0 - 2.0 * x)
 
 
+def hold_rate_radps(omega_user_radps: float, yaw_limited_radps: float | None) -> float:
+    """The yaw rate psi_ref advances by: the user's own omega_u, or, while the envelope
+    clipped the yaw rate on the previous tick (``yaw_limited_radps`` = the gated omega it let
+    through), omega_u bounded to that magnitude.
+
+    So the reference turns as the stick asks but never faster than the chair was allowed to
+    turn: nothing winds up while a limit holds the chair back, and a clipped *correction*
+    (omega_u = 0, the controller turning back to psi_ref) does not move psi_ref at all, so
+    the hold does not chase itself.
+    """
+    if yaw_limited_radps is None:
+        return omega_user_radps
+    bound = abs(yaw_limited_radps)
+    return _clamp(omega_user_radps, -bound, bound)
+
+
+def hold_reference(
+    psi_ref_rad: float | None, yaw_rad: float, advance_rad: float, limit_rad: float
+) -> tuple[float, float]:
+    """(psi_ref, error) of one tick of heading hold (docs/controller.md, "Heading hold").
+
+    psi_ref(t) = psi_ref(t - dt) + ``advance_rad`` (omega dt), or psi(t) when no reference
+    is held (``psi_ref_rad`` None: the first driving tick after a reset). The error
+    wrap(psi_ref - psi) is clamped to +-``limit_rad``; when it is, psi_ref is dragged to
+    psi +- limit, so no heading accumulates that the chair would chase later. Both wrapped
+    to (-pi, pi].
+    """
+    ref = yaw_rad if psi_ref_rad is None else psi_ref_rad + advance_rad
+    err = wrap_angle_rad(ref - yaw_rad)
+    clamped = _clamp(err, -limit_rad, limit_rad)
+    if clamped != err:
+        return wrap_angle_rad(yaw_rad + clamped), clamped
+    return wrap_angle_rad(ref), err
+
+
 def _stopped(
     state: ControllerState, *, fault: bool, reason: str = "", user: Command = STOP
 ) -> ControllerOutput:
@@ -465,6 +498,10 @@ def _stopped(
     )
 
 
+def _non_finite_inputs(values: dict[str, float | None]) -> list[str]:
+    return [k for k, v in values.items() if v is not None and not math.isfinite(v)]
+
+
 def controller_step(
     forward: float,
     side: float,
@@ -474,46 +511,85 @@ def controller_step(
     params: ControllerParams,
     cfg: ControllerConfig,
     assist: bool,
+    *,
+    dt_s: float,
+    heading_trusted: bool = True,
+    yaw_limited_radps: float | None = None,
 ) -> ControllerOutput:
     """One control tick: stick -> user-only command, controller u_c, blended target.
 
     ``forward``/``side``: stick deflections (Forward +1 full forward, Side +1 full right),
     clamped to [-1, 1]; ``speed_mps``: measured speed v_v(t-1); ``yaw_rad``: estimated heading
-    psi(t); ``assist``: the controller is engaged (False: the user-only command exactly).
+    psi(t); ``assist``: the controller is engaged (False: the user-only command exactly);
+    ``dt_s``: the time since the previous tick, which heading hold integrates over (negative
+    counts as 0; the caller bounds a late tick's step, the tick by ``limits.max_step_s``, as
+    the gate does). ``heading_trusted``: the heading comes from a
+    trusted gyro; without one heading hold has no heading to hold, and a configuration with
+    ``heading_hold`` on leaves the yaw channel to the user (docs/controller.md).
+    ``yaw_limited_radps``: the previous tick's gated yaw rate if the envelope clipped it by a
+    limit that bounds the yaw rate, else None (``hold_rate_radps``: anti-windup).
     Never raises; a non-finite input (or, defensively, a non-finite result) gives
     ``fault=True`` and the STOP target; a stick inside the radial deadband gives
     ``neutral=True`` and the STOP target. See docs/controller.md for the choices.
     """
-    isfinite = math.isfinite
-    psi_ref = state.psi_ref_rad
-    if not (
-        isfinite(forward)
-        and isfinite(side)
-        and isfinite(speed_mps)
-        and isfinite(yaw_rad)
-        and (psi_ref is None or isfinite(psi_ref))
-    ):
-        inputs = {"forward": forward, "side": side, "speed_mps": speed_mps, "yaw_rad": yaw_rad}
-        bad = [name for name, value in inputs.items() if not isfinite(value)]
-        if psi_ref is not None and not isfinite(psi_ref):
-            bad.append("state.psi_ref_rad")
+    bad = _non_finite_inputs(
+        {
+            "forward": forward,
+            "side": side,
+            "speed_mps": speed_mps,
+            "yaw_rad": yaw_rad,
+            "dt_s": dt_s,
+            "yaw_limited_radps": yaw_limited_radps,
+            "state.psi_ref_rad": state.psi_ref_rad,
+        }
+    )
+    if bad:
         return _stopped(state, fault=True, reason="non-finite input: " + ", ".join(bad))
     try:
-        return _step(forward, side, speed_mps, yaw_rad, state, params, cfg, assist)
+        return _step(
+            (forward, side, speed_mps, yaw_rad),
+            state,
+            params,
+            cfg,
+            assist=assist,
+            heading_trusted=heading_trusted,
+            hold_dt_s=max(dt_s, 0.0),
+            yaw_limited_radps=yaw_limited_radps,
+        )
     except (ArithmeticError, ValueError) as exc:  # pragma: no cover - defensive last line
         return _stopped(state, fault=True, reason=f"internal: {exc!r}")
 
 
-def _step(
-    forward: float,
-    side: float,
-    speed_mps: float,
+def _heading_difference(
+    user: Command,
     yaw_rad: float,
+    state: ControllerState,
+    cfg: ControllerConfig,
+    *,
+    hold_dt_s: float,
+    yaw_limited_radps: float | None,
+) -> tuple[float, float]:
+    """(dpsi, psi_ref) heading hold gives the controller (choice 1): dpsi = ``hold_gain`` *
+    err, with (psi_ref, err) from ``hold_reference`` and psi_ref integrating
+    ``hold_rate_radps`` over the tick (without heading hold dpsi is the stick angle phi,
+    the paper's psi_ref = psi + phi)."""
+    advance_rad = hold_rate_radps(user.omega_radps, yaw_limited_radps) * hold_dt_s
+    psi_ref, err = hold_reference(state.psi_ref_rad, yaw_rad, advance_rad, cfg.hold_max_error_rad)
+    return cfg.hold_gain * err, psi_ref
+
+
+def _step(
+    inputs: tuple[float, float, float, float],
     state: ControllerState,
     params: ControllerParams,
     cfg: ControllerConfig,
+    *,
     assist: bool,
+    heading_trusted: bool,
+    hold_dt_s: float,
+    yaw_limited_radps: float | None,
 ) -> ControllerOutput:
+    forward, side, speed_mps, yaw_rad = inputs
     f = _clamp(forward, -1.0, 1.0)
     s = _clamp(side, -1.0, 1.0)
     if math.hypot(f, s) <= cfg.stick_deadband:
@@ -521,40 +597,44 @@ def _step(
 
     user = user_only_command(f, s, cfg)
     phi = stick_angle_rad(f, s)
+    n_eff = 1.0 + (params.n - 1.0) * (1.0 - spin_weight(phi, cfg))
     if not assist:
-        return ControllerOutput(
-            command=user,
-            state=ControllerState(psi_ref_rad=None, last_valid=user),
-            user=user,
-            assist=STOP,
-            neutral=False,
-            fault=False,
-            phi_rad=phi,
-            dpsi_rad=phi,
-            n_eff=1.0,
-            holding=False,
+        n_eff = 1.0
+    # The heading is held only while the controller has a share (n_eff > 1) and a trusted
+    # heading to hold; everywhere else the reference is reset (None).
+    hold = cfg.heading_hold and heading_trusted and n_eff > 1.0
+    if hold:
+        dpsi, psi_ref = _heading_difference(
+            user, yaw_rad, state, cfg, hold_dt_s=hold_dt_s, yaw_limited_radps=yaw_limited_radps
         )
-
-    # Heading reference (choice 1): psi_ref = psi + phi, so dpsi = phi, unless heading hold
-    # has latched psi_ref while the stick is held straight.
-    psi_ref: float | None = None
-    dpsi = phi
-    if cfg.heading_hold and abs(phi) <= cfg.hold_deadband_rad:
-        latched = wrap_angle_rad(yaw_rad if state.psi_ref_rad is None else state.psi_ref_rad)
-        err = wrap_angle_rad(latched - yaw_rad)
-        limit = cfg.hold_max_error_rad
-        dpsi = _clamp(err, -limit, limit)
-        psi_ref = latched if dpsi == err else wrap_angle_rad(yaw_rad + dpsi)
+    else:
+        dpsi, psi_ref = (0.0 if cfg.heading_hold else phi), None
+    if not assist:
+        return _output(user, user, STOP, phi=phi, dpsi=phi, n_eff=1.0, psi_ref=None)
 
     zeta = smoothed_projection_angle(dpsi, params, cfg.zeta_linear_zone_rad)
     speed_mag_mps = abs(user.v_mps)
     v_c_mag, omega_c = command_from_projection(speed_mag_mps, phi, zeta, speed_mps, params)
     assist_cmd = Command(math.copysign(v_c_mag, user.v_mps), omega_c)
-
-    n_eff = 1.0 + (params.n - 1.0) * (1.0 - spin_weight(phi, cfg))
     command = blend(user, assist_cmd, n_eff)
+    if cfg.heading_hold and not heading_trusted:
+        # No heading to hold: the yaw channel is the user's own (docs/controller.md).
+        command = Command(command.v_mps, user.omega_radps)
     if not command.is_finite():
         return _stopped(state, fault=True, reason="non-finite command", user=user)
+    return _output(command, user, assist_cmd, phi=phi, dpsi=dpsi, n_eff=n_eff, psi_ref=psi_ref)
+
+
+def _output(
+    command: Command,
+    user: Command,
+    assist_cmd: Command,
+    *,
+    phi: float,
+    dpsi: float,
+    n_eff: float,
+    psi_ref: float | None,
+) -> ControllerOutput:
     return ControllerOutput(
         command=command,
         state=ControllerState(psi_ref_rad=psi_ref, last_valid=command),

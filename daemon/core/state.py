@@ -137,6 +137,13 @@ class Drive:
         default_factory=lambda: ControllerState(psi_ref_rad=None, last_valid=STOP)
     )
     gate: GateState = field(default_factory=GateState)
+    hold_heading_rad: float = 0.0
+    """The heading heading hold measures: the gyro's yaw rate integrated tick by tick, wrapped,
+    with no pull toward odometry (the estimator's fused heading forgets, over its crossover, a
+    turn the wheels did not make: the veer of a cross-slope is one). Only its changes matter."""
+    yaw_limited: bool = False
+    """The gate's last command was clipped by a limit that bounds the yaw rate (the tick's
+    ``YAW_BOUNDING_LIMITS``): heading hold's anti-windup."""
     envelope: MonitorState = field(default_factory=MonitorState)
     buttons_prev: int = 0
     stopping: bool = False

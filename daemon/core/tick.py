@@ -33,7 +33,6 @@ from daemon.core.controller import (
     ControllerState,
     controller_step,
     with_reliance,
-    without_heading_hold,
 )
 from daemon.core.faults import Fault, status_signals
 from daemon.core.faults.latch import Mode, mode, update_latches
@@ -105,6 +104,24 @@ _TILT_REDUCED = frozenset(
 _GYRO_DISTRUSTED = frozenset(
     {Fault.IMU_STALE, Fault.IMU_STUCK, Fault.IMU_SATURATED, Fault.IMU_DISAGREE}
 )
+YAW_BOUNDING_LIMITS = frozenset(
+    {
+        EnvelopeLimit.YAW_RATE,
+        EnvelopeLimit.SPIN_RIM,
+        EnvelopeLimit.LATERAL_ACCEL,
+        EnvelopeLimit.WHEEL_RIM,
+        EnvelopeLimit.ANGULAR_ACCEL,
+        EnvelopeLimit.ANGULAR_JERK,
+    }
+)
+"""Clips after which heading hold's reference turns no faster than the gated yaw rate
+(``controller.hold_rate_radps``): each can hold omega below its target (the yaw rate's own
+bound, the spin rim, the lateral and wheel-rim bounds shared with v, the angular rate's
+acceleration and jerk). The speed-only clips (speed, linear acceleration, jerk and
+deceleration) are left out: they can fire alone at every start and stop, and freezing the
+reference on them would take the stick's turn away. Where the lateral or rim bound clipped
+only v, the bound on the reference's rate is the gated omega, which then is the target's, so
+it costs nothing."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -424,6 +441,7 @@ def _command(
     else:
         commanded = _drive(state, e, dt_s, limits, now_us, use_gyro=use_gyro)
     drive.gate = commanded.result.state
+    drive.yaw_limited = not YAW_BOUNDING_LIMITS.isdisjoint(commanded.result.clips)
     if commanded.result.clips:
         drive.envelope_clips += 1
     return commanded
@@ -462,18 +480,20 @@ def _drive(
     j = state.inputs.joystick
     assert j is not None  # start-up stays latched until a joystick frame arrived
     params = with_reliance(s.controller_params, drive.n) if drive.assist_on else None
-    cfg = s.controller_config
-    if not use_gyro and cfg.heading_hold:
-        cfg = without_heading_hold(cfg)
+    step_s = min(max(dt_s, 0.0), limits.max_step_s)
+    drive.hold_heading_rad = wrap_angle_rad(drive.hold_heading_rad + _hold_rate_radps(e) * step_s)
     out = controller_step(
         j.forward,
         j.side,
         e.speed_mps,
-        e.yaw_rad,
+        drive.hold_heading_rad,
         drive.controller,
         params if params is not None else s.controller_params,
-        cfg,
+        s.controller_config,
         assist=params is not None and drive.n > 1.0,
+        dt_s=step_s,
+        heading_trusted=use_gyro,
+        yaw_limited_radps=drive.gate.command.omega_radps if drive.yaw_limited else None,
     )
     drive.controller = out.state
     if out.fault:
@@ -488,6 +508,15 @@ def _drive(
         latched[Fault.NON_FINITE] = now_us
         return _Commanded(result=result, non_finite=True)
     return _Commanded(result=result)
+
+
+def _hold_rate_radps(e: est.Estimate) -> float:
+    """The yaw rate heading hold integrates (``Drive.hold_heading_rad``): the gyro's last
+    reading less its learned bias, unfiltered (the heading loop gets no lag it does not need;
+    integrating averages the noise), or the estimate's yaw rate without a usable gyro."""
+    if e.gyro_used and e.gyro_reading_radps is not None:
+        return e.gyro_reading_radps - e.gyro_bias_radps
+    return e.yaw_rate_radps
 
 
 # ---------------------------------------------------------------------------- 6. check

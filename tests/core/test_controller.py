@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+from typing import Any
 
 import pytest
 
@@ -28,6 +29,7 @@ from daemon.core.controller import (
     assistive_command,
     blend,
     controller_step,
+    hold_rate_radps,
     incircle_radius,
     preset,
     projection_angle,
@@ -371,6 +373,7 @@ def test_default_assistance_is_meaningful() -> None:
 # --------------------------------------------------------------------- controller layer
 
 S0 = ControllerState()
+DT_S = 0.01  # one tick at 100 Hz
 
 
 def step(
@@ -383,8 +386,23 @@ def step(
     params: ControllerParams = DEFAULT,
     cfg: ControllerConfig = DEFAULT_CONFIG,
     assist: bool = True,
+    dt_s: float = DT_S,
+    heading_trusted: bool = True,
+    yaw_limited_radps: float | None = None,
 ) -> ControllerOutput:
-    return controller_step(f, s, speed, yaw, state, params, cfg, assist)
+    return controller_step(
+        f,
+        s,
+        speed,
+        yaw,
+        state,
+        params,
+        cfg,
+        assist,
+        dt_s=dt_s,
+        heading_trusted=heading_trusted,
+        yaw_limited_radps=yaw_limited_radps,
+    )
 
 
 def test_user_only_mapping() -> None:
@@ -406,10 +424,11 @@ def test_stick_angle() -> None:
 
 @pytest.mark.parametrize(("params", "cfg"), [(DEFAULT, DEFAULT_CONFIG), (PAPER, PAPER_CONFIG)])
 def test_side_right_is_negative_omega(params: ControllerParams, cfg: ControllerConfig) -> None:
-    o = step(0.8, 0.5, params=params, cfg=cfg)
+    held = ControllerState(psi_ref_rad=0.0)  # a tick into a drive (heading hold integrating)
+    o = step(0.8, 0.5, params=params, cfg=cfg, state=held)
     assert o.user.omega_radps < 0 and o.assist.omega_radps < 0 and o.command.omega_radps < 0
     assert o.phi_rad < 0 and o.dpsi_rad < 0
-    o = step(0.8, -0.5, params=params, cfg=cfg)
+    o = step(0.8, -0.5, params=params, cfg=cfg, state=held)
     assert o.user.omega_radps > 0 and o.assist.omega_radps > 0 and o.command.omega_radps > 0
 
 
@@ -448,22 +467,125 @@ def test_paper_config_layer_is_the_paper_function() -> None:
     assert o.command.omega_radps == pytest.approx((0.4 * 1.5 + (n - 1) * w_c) / n, rel=1e-12)
 
 
-def test_heading_hold_latch_hold_and_release() -> None:
-    o1 = step(1.0, 0.0, yaw=0.3)
+def test_heading_hold_starts_at_the_heading_and_integrates_the_stick() -> None:
+    gain = DEFAULT_CONFIG.hold_gain
+    # The first driving tick after a reset holds the heading the chair has: no error.
+    o1 = step(1.0, 0.1, yaw=0.3)
     assert o1.holding and o1.state.psi_ref_rad == 0.3 and o1.dpsi_rad == 0.0
-    assert o1.command.omega_radps == 0.0
-    # The chair drifted 0.1 rad to the left: the latch stays, the controller turns right.
-    o2 = step(1.0, 0.02, yaw=0.4, state=o1.state)  # 0.02 of side is inside the deadband
-    assert o2.holding and o2.state.psi_ref_rad == 0.3
-    assert o2.dpsi_rad == pytest.approx(-0.1)
-    assert o2.assist.omega_radps < 0 and o2.command.omega_radps < o2.user.omega_radps
-    # Steering out of the deadband releases the latch; dpsi is the stick angle again.
-    o3 = step(1.0, -0.5, yaw=0.4, state=o2.state)
-    assert not o3.holding and o3.state.psi_ref_rad is None
-    assert o3.dpsi_rad == pytest.approx(math.atan2(0.5, 1.0))
-    # Coming straight again latches the heading the chair has then.
-    o4 = step(1.0, 0.0, yaw=1.1, state=o3.state)
-    assert o4.holding and o4.state.psi_ref_rad == 1.1
+    # The next tick's reference has turned by the user-only yaw rate times dt.
+    o2 = step(1.0, 0.1, yaw=0.3, state=o1.state, dt_s=0.02)
+    omega_u = -0.1 * DEFAULT_CONFIG.omega_max_radps
+    assert o2.state.psi_ref_rad == pytest.approx(0.3 + omega_u * 0.02, abs=1e-15)
+    assert o2.dpsi_rad == pytest.approx(gain * omega_u * 0.02, abs=1e-15)
+    assert o2.assist.omega_radps < 0 and o2.command.omega_radps < o2.user.omega_radps / 2
+    # The chair turning as asked keeps the error at zero: the hold does not fight the user.
+    o3 = step(1.0, 0.1, yaw=o2.state.psi_ref_rad + omega_u * 0.01, state=o2.state)
+    assert o3.dpsi_rad == pytest.approx(0.0, abs=1e-15)
+
+
+def test_heading_hold_corrects_a_drift_off_a_straight_stick() -> None:
+    held = ControllerState(psi_ref_rad=0.3)
+    o = step(1.0, 0.0, yaw=0.4, state=held)  # drifted 0.1 rad to the left
+    assert o.state.psi_ref_rad == 0.3
+    assert o.dpsi_rad == pytest.approx(-0.1 * DEFAULT_CONFIG.hold_gain)
+    assert o.assist.omega_radps < 0 and o.command.omega_radps < 0  # turns back right
+
+
+def test_heading_hold_has_no_dead_zone() -> None:
+    """Any stick angle, however small, turns the reference (the old deadband is gone)."""
+    held = ControllerState(psi_ref_rad=0.0)
+    for side in (-0.01, 0.001, 0.02, 0.0804):
+        o = step(1.0, side, state=held)
+        assert o.state.psi_ref_rad == pytest.approx(-side * 1.5 * DT_S, abs=1e-15)
+        assert math.copysign(1.0, o.command.omega_radps) == -math.copysign(1.0, side)
+
+
+def test_heading_hold_error_is_leashed() -> None:
+    held = ControllerState(psi_ref_rad=0.0)
+    limit = DEFAULT_CONFIG.hold_max_error_rad
+    o = step(1.0, 0.0, yaw=1.0, state=held)
+    assert o.dpsi_rad == pytest.approx(-limit * DEFAULT_CONFIG.hold_gain)
+    assert o.state.psi_ref_rad == pytest.approx(1.0 - limit)  # dragged along
+    o = step(1.0, 0.0, yaw=-1.0, state=held)
+    assert o.state.psi_ref_rad == pytest.approx(-1.0 + limit)
+    o = step(1.0, 0.0, yaw=0.1, state=held)
+    assert o.state.psi_ref_rad == 0.0  # inside the leash: not moved
+    # A stick held hard over while the chair cannot follow: the reference stays a leash ahead.
+    state, yaw = held, 0.0
+    for _ in range(500):
+        state = step(1.0, -1.0, yaw=yaw, state=state).state
+    assert state.psi_ref_rad == pytest.approx(limit)
+
+
+@pytest.mark.parametrize(
+    ("f", "s", "kw"),
+    [
+        (0.0, 0.0, {}),  # neutral: controlled stop
+        (1.0, 0.0, {"assist": False}),  # assist off
+        (1.0, 0.0, {"params": dataclasses.replace(DEFAULT, n=1.0), "assist": False}),
+        (0.0, 1.0, {}),  # turning on the spot: n_eff = 1
+        (0.0, -0.5, {}),
+        (1.0, 0.0, {"heading_trusted": False}),  # no heading to hold
+        (1.0, math.nan, {}),  # fault
+        (1.0, 0.0, {"dt_s": math.inf}),
+    ],
+)
+def test_heading_hold_resets(f: float, s: float, kw: dict[str, Any]) -> None:
+    o = step(f, s, yaw=0.5, state=ControllerState(psi_ref_rad=0.2), **kw)
+    assert o.state.psi_ref_rad is None and not o.holding
+    # The next driving tick starts from the heading the chair then has.
+    again = step(1.0, 0.0, yaw=-1.2, state=o.state)
+    assert again.state.psi_ref_rad == -1.2 and again.dpsi_rad == 0.0
+
+
+def test_heading_hold_keeps_integrating_where_the_spin_wedge_fades() -> None:
+    a = 0.5 * (DEFAULT_CONFIG.spin_blend_start_rad + HALF_PI)
+    f, s = math.cos(a), math.sin(a)
+    o = step(f, s, yaw=0.0, state=ControllerState(psi_ref_rad=0.0))
+    assert 1.0 < o.n_eff < DEFAULT.n and o.holding
+    assert o.state.psi_ref_rad == pytest.approx(-s * 1.5 * DT_S)
+
+
+def test_heading_hold_negative_dt_does_not_advance() -> None:
+    o = step(1.0, 0.5, yaw=0.0, state=ControllerState(psi_ref_rad=0.1), dt_s=-0.5)
+    assert o.state.psi_ref_rad == 0.1
+
+
+def test_hold_rate_is_the_users_or_what_the_envelope_let_through() -> None:
+    assert hold_rate_radps(0.8, None) == 0.8
+    assert hold_rate_radps(0.8, 0.3) == 0.3  # clipped: no faster than the chair was allowed
+    assert hold_rate_radps(-0.8, 0.3) == -0.3
+    assert hold_rate_radps(0.2, -0.5) == 0.2  # the chair may turn that fast: the user's
+    assert hold_rate_radps(0.0, 0.4) == 0.0  # a clipped correction does not move psi_ref
+
+
+def test_anti_windup_in_the_step() -> None:
+    held = ControllerState(psi_ref_rad=0.0)
+    free = step(1.0, -1.0, state=held)
+    clipped = step(1.0, -1.0, state=held, yaw_limited_radps=0.6)
+    assert free.state.psi_ref_rad == pytest.approx(1.5 * DT_S)
+    assert clipped.state.psi_ref_rad == pytest.approx(0.6 * DT_S)
+    # Held against a yaw limit for a long time, the reference stays with the chair.
+    state, yaw, w_allowed = held, 0.0, 0.6
+    for _ in range(300):
+        state = step(1.0, -1.0, yaw=yaw, state=state, yaw_limited_radps=w_allowed).state
+        yaw += w_allowed * DT_S
+    assert state.psi_ref_rad is not None
+    assert abs(wrap_angle_rad(state.psi_ref_rad - yaw)) < 1e-9  # no wind-up
+
+
+def test_no_trusted_heading_leaves_the_yaw_to_the_user() -> None:
+    for f, s in [(1.0, 0.07), (0.6, -0.4), (-0.8, 0.3)]:
+        o = step(f, s, yaw=0.7, state=ControllerState(psi_ref_rad=0.0), heading_trusted=False)
+        assert o.command.omega_radps == o.user.omega_radps
+        # The speed is still the blend's.
+        assert o.command.v_mps == pytest.approx(blend(o.user, o.assist, DEFAULT.n).v_mps)
+        assert not o.holding
+    # Without heading hold configured, the paper's literal reading: dpsi = phi.
+    cfg = dataclasses.replace(DEFAULT_CONFIG, heading_hold=False)
+    o = step(1.0, 0.1, cfg=cfg, heading_trusted=False)
+    assert o.dpsi_rad == o.phi_rad and o.command.omega_radps != o.user.omega_radps
+    assert step(1.0, 0.1, cfg=cfg).command == o.command
 
 
 def test_heading_hold_off_ignores_yaw() -> None:
@@ -471,16 +593,6 @@ def test_heading_hold_off_ignores_yaw() -> None:
     a = step(1.0, 0.0, yaw=0.0, cfg=cfg)
     b = step(1.0, 0.0, yaw=0.4, cfg=cfg, state=a.state)
     assert not b.holding and b.command == a.command and b.dpsi_rad == 0.0
-
-
-def test_heading_hold_error_is_leashed() -> None:
-    latched = ControllerState(psi_ref_rad=0.0)
-    o = step(1.0, 0.0, yaw=1.0, state=latched)
-    limit = DEFAULT_CONFIG.hold_max_error_rad
-    assert o.dpsi_rad == pytest.approx(-limit)
-    assert o.state.psi_ref_rad == pytest.approx(1.0 - limit)  # dragged along
-    o = step(1.0, 0.0, yaw=0.1, state=latched)
-    assert o.state.psi_ref_rad == 0.0  # inside the leash: not moved
 
 
 @pytest.mark.parametrize(
@@ -503,12 +615,17 @@ def test_wrap_angle(x: float, expected: float) -> None:
 
 def test_heading_hold_wraps_across_pi() -> None:
     # Latched at 3.1 rad; the heading went on past +pi and now reads -3.1 rad.
+    gain = DEFAULT_CONFIG.hold_gain
     o = step(1.0, 0.0, yaw=-3.1, state=ControllerState(psi_ref_rad=3.1))
-    assert o.dpsi_rad == pytest.approx(6.2 - 2 * math.pi)  # about -0.083: turn right, a little
-    assert o.command.omega_radps < 0
+    assert o.dpsi_rad == pytest.approx(gain * (6.2 - 2 * math.pi))  # err -0.083: turn right
+    assert o.command.omega_radps < 0 and o.state.psi_ref_rad == 3.1
     o = step(1.0, 0.0, yaw=3.1, state=ControllerState(psi_ref_rad=-3.1))
-    assert o.dpsi_rad == pytest.approx(2 * math.pi - 6.2)
+    assert o.dpsi_rad == pytest.approx(gain * (2 * math.pi - 6.2))
     assert o.command.omega_radps > 0
+    # Integrating the stick across +pi wraps the reference into (-pi, pi].
+    o = step(1.0, -1.0, yaw=3.13, state=ControllerState(psi_ref_rad=3.13), dt_s=0.02)
+    assert o.state.psi_ref_rad == pytest.approx(3.16 - 2 * math.pi)
+    assert o.dpsi_rad == pytest.approx(gain * 0.03)
 
 
 def _omega_near_zero(cfg: ControllerConfig, half_width: float, n_pts: int) -> list[float]:
@@ -531,11 +648,13 @@ def test_no_chatter_omega_is_lipschitz_near_zero() -> None:
     slope = max(abs(b - a) for a, b in itertools.pairwise(om)) / step_yaw
     # Independent bound: d/d(dpsi) of ((n-1)/n) delta tan(zeta) / R_i with the chord slope
     # zeta(d0)/d0, sec^2 taken at the largest |dpsi| swept.
+    # dpsi = hold_gain * err, so zeta's chord slope is taken per unit of heading error.
     delta = DEFAULT_CONFIG.v_max_mps / DEFAULT.lambda_t  # speed 0.5 < v_c
     R_i0 = DEFAULT.R_v / DEFAULT.mu_r
+    gain = cfg.hold_gain
     chord = zeta_closed_form(d0) / d0
-    sec2 = 1.0 / math.cos(zeta_closed_form(half)) ** 2
-    bound = (DEFAULT.n - 1) / DEFAULT.n * delta * sec2 * chord / R_i0
+    sec2 = 1.0 / math.cos(zeta_closed_form(gain * half)) ** 2
+    bound = (DEFAULT.n - 1) / DEFAULT.n * delta * sec2 * chord * gain / R_i0
     assert 0.5 * bound < slope <= bound
     # Continuous at 0 (odd function through the origin).
     assert om[n_pts // 2] == 0.0
@@ -603,14 +722,17 @@ def test_spin_on_the_spot(params: ControllerParams, cfg: ControllerConfig) -> No
         assert o.command.omega_radps < -1.0  # a real spin, not 1.5/n
 
 
-def test_spin_wedge_is_continuous() -> None:
-    """Sweeping a full-deflection stick from straight ahead to sideways: no jumps."""
-    cfg = dataclasses.replace(DEFAULT_CONFIG, heading_hold=False)
-    n_pts = 2000
+@pytest.mark.parametrize("hold", [False, True])
+def test_spin_wedge_is_continuous(hold: bool) -> None:
+    """Sweeping a full-deflection stick from straight ahead to sideways: no jumps (heading
+    hold off, dpsi = phi; and on, from one held state)."""
+    cfg = dataclasses.replace(DEFAULT_CONFIG, heading_hold=hold)
+    held = ControllerState(psi_ref_rad=0.1)
+    n_pts = 4000
     cmds = []
     for i in range(n_pts + 1):
         a = HALF_PI * i / n_pts
-        cmds.append(step(math.cos(a), math.sin(a), cfg=cfg).command)
+        cmds.append(step(math.cos(a), math.sin(a), cfg=cfg, state=held).command)
     dw = max(abs(b.omega_radps - a.omega_radps) for a, b in itertools.pairwise(cmds))
     dv = max(abs(b.v_mps - a.v_mps) for a, b in itertools.pairwise(cmds))
     assert dw < 0.01 and dv < 0.01
@@ -643,6 +765,7 @@ def test_non_finite_input_is_a_fault(which: str, bad: float) -> None:
         DEFAULT,
         DEFAULT_CONFIG,
         True,
+        dt_s=DT_S,
     )
     assert o.fault and not o.neutral
     assert o.command == STOP and o.command.is_finite()
@@ -657,3 +780,22 @@ def test_non_finite_state_is_a_fault() -> None:
 
 def test_fault_even_with_assist_off() -> None:
     assert step(1.0, 0.0, yaw=math.nan, assist=False).fault
+
+
+def test_default_keeps_remark_1() -> None:
+    """Remark 1: a larger stick angle gives a larger R_i and so a lower controller speed.
+    DEFAULT's u_v,c at a 60-degree stick is at least 15 % below its value straight ahead
+    (same u'_v,u and v_prev), by EQ:HeightQCO written out here (R_v/mu_r + R_v s/(1+s))."""
+    u_vu, v_prev = 1.0, 0.5
+    delta = u_vu / DEFAULT.lambda_t  # v_prev < v_c
+    R_i = [
+        DEFAULT.R_v / DEFAULT.mu_r + DEFAULT.R_v * s / (1 + s) for s in (0.0, math.sin(math.pi / 3))
+    ]
+    by_hand = [delta * (1 + DEFAULT.R_v / r) for r in R_i]
+    got = [assistive_command(u_vu, phi, 0.0, v_prev, DEFAULT)[0] for phi in (0.0, math.pi / 3)]
+    assert got == pytest.approx(by_hand, rel=1e-12)
+    assert got[1] <= 0.85 * got[0]
+    # Straight ahead below v_c the controller's speed is the user's (lambda_t = 1 + mu_r).
+    assert got[0] == pytest.approx(u_vu, rel=1e-12)
+    # The paper preset keeps the paper's numbers and the paper's law.
+    assert PAPER == REF and not PAPER_CONFIG.heading_hold

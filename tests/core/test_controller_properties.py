@@ -10,6 +10,7 @@ exp(-(|v_prev| - v_c) / T) above v_c.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from typing import Any
 
@@ -18,6 +19,8 @@ from hypothesis import strategies as st
 
 from daemon.core.command import STOP, Command
 from daemon.core.controller import (
+    DEFAULT,
+    DEFAULT_CONFIG,
     ControllerConfig,
     ControllerParams,
     ControllerState,
@@ -170,7 +173,7 @@ def _step(
     assist: bool,
 ) -> Any:
     state = ControllerState(psi_ref_rad=psi_ref, last_valid=Command(0.3, 0.1))
-    return controller_step(f, s, speed, yaw, state, p, cfg, assist)
+    return controller_step(f, s, speed, yaw, state, p, cfg, assist, dt_s=0.01)
 
 
 @settings(max_examples=500)
@@ -255,3 +258,84 @@ def test_step_off_or_n_one_is_the_user(
     a = _step(f, s, speed, yaw, 0.0, p, cfg, False)
     b = _step(f, s, speed, yaw, 0.0, dataclasses.replace(p, n=1.0), cfg, True)
     assert a.command == a.user == b.command == b.user
+
+
+# ------------------------------------------------ heading hold: no step in the stick angle
+
+
+def _omega_lipschitz_bound(p: ControllerParams, cfg: ControllerConfig, dt_s: float) -> float:
+    """An upper bound on |d omega / d a| [rad/s per rad] of the blended yaw rate, a the stick
+    angle at a fixed stick magnitude <= 1 and a fixed controller state, written out from the
+    law (DEFAULT's heading hold; v_prev <= v_c so delta is not shrunk):
+
+    omega = omega_u / n_e + (1 - 1/n_e) omega_c. |d omega_u/da| <= omega_max; the spin wedge's
+    smoothstep has slope <= 1.5 / (pi/2 - start), so |d(1/n_e)/da| <= (n - 1) that;
+    omega_c = delta tan(zeta(g e)) / R_i(a) with |omega_c| <= W = (v_max / lambda_t) tan(z) mu_r
+    / R_v, z the largest zeta the leashed error can give; d delta / da <= v_max / lambda_t
+    (<= W in the product), d(1/R_i)/da <= mu_r^2 / R_v (<= W mu_r), and the error moves only
+    by omega_u dt: d e / da <= omega_max dt, through zeta's chord slope and sec^2.
+    """
+    d0 = cfg.zeta_linear_zone_rad
+    dpsi_max = cfg.hold_gain * cfg.hold_max_error_rad
+    chord = projection_angle(d0, p) / d0
+    z = chord * dpsi_max if dpsi_max < d0 else projection_angle(dpsi_max, p)
+    delta_max = cfg.v_max_mps / p.lambda_t
+    w_c = delta_max * math.tan(z) * p.mu_r / p.R_v
+    w_u = cfg.omega_max_radps
+    wedge = (p.n - 1.0) * 1.5 / (math.pi / 2 - cfg.spin_blend_start_rad)
+    through_error = delta_max * p.mu_r / p.R_v / math.cos(z) ** 2 * chord * cfg.hold_gain
+    return w_u + wedge * (w_u + w_c) + w_c * (1.0 + p.mu_r) + through_error * w_u * dt_s
+
+
+def _omega_at(angle: float, mag: float, speed: float, yaw: float, psi_ref: float) -> float:
+    state = ControllerState(psi_ref_rad=psi_ref, last_valid=STOP)
+    o = controller_step(
+        mag * math.cos(angle),
+        -mag * math.sin(angle),
+        speed,
+        yaw,
+        state,
+        DEFAULT,
+        DEFAULT_CONFIG,
+        True,
+        dt_s=0.01,
+    )
+    assert not o.neutral and not o.fault
+    return o.command.omega_radps
+
+
+@settings(max_examples=300)
+@given(
+    st.floats(-math.pi / 2, math.pi / 2 - 1e-4),
+    st.floats(0.1, 1.0),
+    st.floats(0.0, 1.0),
+    st.floats(-0.5, 0.5),
+    st.floats(-0.5, 0.5),
+)
+def test_hold_yaw_rate_is_continuous_in_the_stick_angle(
+    angle: float, mag: float, speed: float, yaw: float, psi_ref: float
+) -> None:
+    """No step as the stick angle grows: |d omega| / |d a| over small steps stays under the
+    law's own Lipschitz bound anywhere on the forward half, for a fixed controller state."""
+    h = 1e-5
+    bound = _omega_lipschitz_bound(DEFAULT, DEFAULT_CONFIG, 0.01)
+    slope = (
+        abs(
+            _omega_at(angle + h, mag, speed, yaw, psi_ref)
+            - _omega_at(angle, mag, speed, yaw, psi_ref)
+        )
+        / h
+    )
+    assert slope <= bound
+
+
+def test_hold_yaw_rate_has_no_step_where_the_old_deadband_ended() -> None:
+    """A fine sweep through 0-10 degrees (the old 5-degree latch edge): the largest slope
+    stays under the bound, and the yaw rate changes sign only at a = 0 (held on heading)."""
+    bound = _omega_lipschitz_bound(DEFAULT, DEFAULT_CONFIG, 0.01)
+    h = 1e-4
+    angles = [i * h for i in range(-1745, 1746)]
+    omegas = [_omega_at(a, 1.0, 1.0, 0.0, 0.0) for a in angles]
+    slopes = [abs(b - a) / h for a, b in itertools.pairwise(omegas)]
+    assert max(slopes) <= bound
+    assert all((w > 0) == (a > 0) for a, w in zip(angles, omegas, strict=True) if a != 0.0)

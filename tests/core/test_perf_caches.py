@@ -1,7 +1,7 @@
 """The hot path's caches and rebuilt representations give exactly what they replace.
 
-- ``controller.with_reliance`` / ``without_heading_hold``: the values of
-  ``dataclasses.replace``, validated the same way, built once;
+- ``controller.with_reliance``: the value of ``dataclasses.replace``, validated the same
+  way, built once;
 - the gate's check of limits and vehicle (``prepared.usable_prepared``): only a pair found usable is
   remembered, and only by identity; any other object is validated in full;
 - the estimator's re-reference builds its tracks field by field: the same as
@@ -21,12 +21,9 @@ from daemon.core import estimator as est
 from daemon.core.command import Command
 from daemon.core.controller import (
     DEFAULT,
-    DEFAULT_CONFIG,
     PAPER,
-    PAPER_CONFIG,
     ControllerParams,
     with_reliance,
-    without_heading_hold,
 )
 from daemon.core.safety import GateState, Limits, SafetyFault, gate, prepared
 from daemon.core.vehicle import Vehicle
@@ -51,14 +48,6 @@ def test_with_reliance_validates_like_replace(n: float) -> None:
     with pytest.raises(ValueError) as got:
         with_reliance(DEFAULT, n)
     assert str(got.value) == str(expected.value)
-
-
-def test_without_heading_hold_is_replace() -> None:
-    assert DEFAULT_CONFIG.heading_hold
-    built = without_heading_hold(DEFAULT_CONFIG)
-    assert built == dataclasses.replace(DEFAULT_CONFIG, heading_hold=False)
-    assert without_heading_hold(DEFAULT_CONFIG) is built
-    assert without_heading_hold(PAPER_CONFIG) is PAPER_CONFIG  # holds no heading already
 
 
 # ---- the gate's checked limits ---------------------------------------------------------------

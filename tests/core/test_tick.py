@@ -33,6 +33,7 @@ from daemon.core.tick import (
     initial_state,
     tick,
 )
+from daemon.core.units import wrap_angle_rad
 
 TICK_US = 10_000
 FRAME_LEAD_US = 5_000  # frames arrive between ticks, this long before the next one
@@ -55,6 +56,9 @@ class Chair:
     right_radps: float = 0.0
     stall_left: bool = False
     forward: float = 0.0
+    side: float = 0.0
+    gyro_follows_wheels: bool = False  # else the gyro reads no turn at all
+    skid_radps: float = 0.0  # a turn the gyro sees and the wheels do not make
     buttons: int = 0
     battery: float = 80.0
     safe_state: bool = False
@@ -69,13 +73,17 @@ class Chair:
         noise = 0.001 * (k % 7)  # a real sensor never repeats all three axes
         a = 0.0 if self.frozen_accel else noise
         values: dict[str, dict[str, float]] = {
-            "Joystick": {"Forward": self.forward, "Side": 0.0, "Buttons": float(self.buttons)},
+            "Joystick": {
+                "Forward": self.forward,
+                "Side": self.side,
+                "Buttons": float(self.buttons),
+            },
             "WheelEncoders": {  # wheel angles modulo 2 pi, as on the bus
                 "LeftAngle": math.remainder(self.left_rad, math.tau),
                 "RightAngle": math.remainder(self.right_rad, math.tau),
             },
             "WheelSpeeds": {"LeftSpeed": self.left_radps, "RightSpeed": self.right_radps},
-            "ImuGyro": {"GyroX": noise, "GyroY": -noise, "GyroZ": 0.0},
+            "ImuGyro": {"GyroX": noise, "GyroY": -noise, "GyroZ": self.gyro_z_radps()},
             "ImuAccel": {"AccelX": a, "AccelY": -a, "AccelZ": 9.81 - a},
             "ChairStatus": {
                 "SafeState": 1.0 if self.safe_state else 0.0,
@@ -83,6 +91,13 @@ class Chair:
             },
         }
         return [Decoded(name, 0, t, values[name], k % 16) for name in sorted(present)]
+
+    def gyro_z_radps(self) -> float:
+        if not self.gyro_follows_wheels:
+            return self.skid_radps
+        v = self.settings.vehicle
+        rim = self.right_radps * v.right_radius_m - self.left_radps * v.left_radius_m
+        return rim / v.track_m + self.skid_radps
 
     def step(
         self,
@@ -355,6 +370,22 @@ def test_a_reload_sets_n_only_within_its_declared_range() -> None:
     assert chair.step(reload=Reload(n=lo)).mode is Mode.USER_ONLY  # n = 1: the user alone
 
 
+def test_a_shutdown_resets_the_heading_hold() -> None:
+    chair = _driving()
+    assert chair.state.drive.controller.psi_ref_rad is not None  # holding while driving
+    chair.step(shutdown=True)
+    assert chair.state.drive.controller.psi_ref_rad is None
+
+
+def test_a_latched_fault_resets_the_heading_hold() -> None:
+    chair = _driving()
+    chair.safe_state = True
+    chair.step()
+    assert chair.state.drive.controller.psi_ref_rad is None
+    chair.run(5)
+    assert chair.state.drive.controller.psi_ref_rad is None
+
+
 def test_a_shutdown_stops_the_chair_and_says_when_it_is_done() -> None:
     chair = _driving()
     outs = [chair.step(shutdown=True) for _ in range(300)]
@@ -430,3 +461,56 @@ def test_a_silence_after_start_up_still_waits_for_the_neutral_stick() -> None:
     chair.forward = 0.7
     back = chair.run(20)
     assert Fault.JOYSTICK_STALE in _bits(back[-1]) and back[-1].mode is not Mode.ASSIST
+
+
+# ------------------------------------------------------------------ 5. command: heading hold
+
+
+def test_heading_hold_measures_the_gyro_and_turns_back() -> None:
+    """A turn the wheels do not make (a skid, a cross-slope's veer) is in the heading hold
+    measures, and the command turns against it; the fused heading's pull toward odometry
+    does not take it out."""
+    chair = _driving()
+    chair.gyro_follows_wheels = True
+    chair.run(20)
+    before = chair.state.drive.hold_heading_rad
+    chair.skid_radps = 0.2
+    outs = chair.run(100)
+    turned = wrap_angle_rad(chair.state.drive.hold_heading_rad - before)
+    assert 0.05 < turned < 0.2  # the skid's turn, less what the command took back
+    assert outs[-1].command.omega_radps < -0.05  # turning back to the right
+    ref = chair.state.drive.controller.psi_ref_rad
+    assert ref is not None and abs(wrap_angle_rad(ref - before)) < 1e-6  # stick straight
+
+
+def test_without_a_trusted_gyro_the_yaw_rate_is_the_users() -> None:
+    chair = _driving()
+    no_imu = ALL - {"ImuGyro", "ImuAccel"}
+    chair.side = 0.2
+    outs = chair.run(150, no_imu)
+    assert Fault.IMU_STALE in _bits(outs[-1])
+    user_omega = -0.2 * chair.settings.controller_config.omega_max_radps
+    # The controller's target (before the gate, which may scale it) has the user's yaw rate.
+    assert chair.state.drive.controller.last_valid.omega_radps == pytest.approx(user_omega)
+    assert chair.state.drive.controller.psi_ref_rad is None
+
+
+def test_a_yaw_clip_bounds_the_heading_reference() -> None:
+    """Full forward, a firm right turn: the lateral bound clips the yaw rate; the reference
+    advances by no more than the gated yaw rate (anti-windup), so it stays with the chair."""
+    chair = _driving(forward=1.0)
+    chair.gyro_follows_wheels = True
+    chair.side = 0.6
+    for _ in range(300):
+        allowed = abs(chair.state.drive.gate.command.omega_radps)
+        limited = chair.state.drive.yaw_limited
+        ref0 = chair.state.drive.controller.psi_ref_rad
+        chair.step()
+        ref1 = chair.state.drive.controller.psi_ref_rad
+        if limited and ref0 is not None and ref1 is not None:
+            assert abs(wrap_angle_rad(ref1 - ref0)) <= allowed * TICK_US / 1e6 + 1e-12
+    assert chair.state.drive.yaw_limited
+    ref = chair.state.drive.controller.psi_ref_rad
+    assert ref is not None
+    err = wrap_angle_rad(ref - chair.state.drive.hold_heading_rad)
+    assert abs(err) < 0.5 * chair.settings.controller_config.hold_max_error_rad
