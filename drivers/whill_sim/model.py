@@ -411,6 +411,8 @@ class WhillModel:
         # counter restarts) and by an injected encoder jump.
         self._encoder_zero_rad = {Wheel.LEFT: 0.0, Wheel.RIGHT: 0.0}
         self._gyro_bias_step_radps = 0.0
+        self._yaw_push_radps = 0.0
+        self._yaw_push_until_us = t0_us
         self._last_imu: tuple[float, float, float, float, float, float] = (0.0,) * 6
         # A noiseless first reading, so an IMU stuck before any read repeats a real value.
         self._imu_reading(np.zeros(6))
@@ -608,6 +610,8 @@ class WhillModel:
             omega_radps += (
                 p.slope_veer_gain_per_m * math.sin(p.ground_slope_rad) * lateral * abs(v_mps)
             )
+        if self._t_us < self._yaw_push_until_us:
+            omega_radps += self._yaw_push_radps
         return v_mps, omega_radps
 
     # -------------------------------------------------------------- read-outs
@@ -779,6 +783,16 @@ class WhillModel:
         self.step(t_us)
         if math.isfinite(delta_radps):
             self._gyro_bias_step_radps += delta_radps
+
+    def inject_yaw_push(self, delta_rad: float, duration_s: float, t_us: int) -> None:
+        """A yaw disturbance (a knock at a kerb, a push): for ``duration_s`` from ``t_us`` the
+        chair turns over the ground by an extra ``delta_rad / duration_s`` rad/s that its
+        wheels do not make (it skids), so the gyro sees it and odometry does not. A test
+        hook for heading hold; non-finite or non-positive durations are ignored."""
+        self.step(t_us)
+        if math.isfinite(delta_rad) and math.isfinite(duration_s) and duration_s > 0.0:
+            self._yaw_push_radps = delta_rad / duration_s
+            self._yaw_push_until_us = self._t_us + round(duration_s * 1e6)
 
     def set_speed_mode(self, speed_mode: int, t_us: int) -> None:
         self.step(t_us)
