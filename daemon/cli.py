@@ -19,6 +19,7 @@ from typing import cast
 from daemon import __version__
 from daemon import cliargs as ca
 from daemon.exitcodes import ExitCode
+from daemon.tools.sim.bounds import STICK_INTERPOLATIONS
 
 Handler = Callable[[argparse.Namespace], int]
 AddParser = Callable[..., argparse.ArgumentParser]
@@ -171,6 +172,22 @@ def _add_sim(add_parser: AddParser) -> None:
     )
     p.add_argument("--route-file", metavar="CSV", help="waypoints, header x_m,y_m")
     p.add_argument(
+        "--stick-script",
+        metavar="CSV",
+        help="drive the stick from a script instead of following a route (responder --script's "
+        "format, header t_s,forward,side[,buttons]); the run ends 2 s after its last row "
+        "unless --duration says otherwise",
+    )
+    _add_stick_interp(p)
+    p.add_argument(
+        "--cross-slope-deg",
+        type=ca.cross_slope_deg,
+        default=0.0,
+        metavar="D",
+        help="tilt the simulated ground sideways by D degrees (0 to 20), falling to the "
+        "chair's right at the start (default: level)",
+    )
+    p.add_argument(
         "--duration", type=ca.seconds, metavar="S", help="stop after S simulated seconds"
     )
     p.add_argument("--no-assist", action="store_true", help="user-only driving (n = 1)")
@@ -185,6 +202,16 @@ def _add_sim(add_parser: AddParser) -> None:
     p.add_argument("--seed", type=ca.seed, default=1, help="noise seed of the simulated chair")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     p.set_defaults(handler=_cmd_sim)
+
+
+def _add_stick_interp(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--stick-interp",
+        choices=STICK_INTERPOLATIONS,
+        default="linear",
+        help="between a script's rows the stick moves linearly, or holds the earlier row "
+        "until the next (default: linear)",
+    )
 
 
 _HIL_EPILOG = (
@@ -298,7 +325,10 @@ def _add_responder(add_parser: AddParser) -> None:
         choices=("viviani", "spiral", "none"),
         help="the simulated user follows this route; none: the stick stays neutral",
     )
-    p.add_argument("--script", metavar="CSV", help="scripted joystick trace t_s,forward,side")
+    p.add_argument(
+        "--script", metavar="CSV", help="scripted joystick trace t_s,forward,side[,buttons]"
+    )
+    _add_stick_interp(p)
     p.add_argument(
         "--duration", type=ca.seconds, metavar="S", help="stop after S seconds (default: never)"
     )

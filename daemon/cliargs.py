@@ -111,6 +111,33 @@ def _max_forward_hi_mps() -> float:
     raise AssertionError("limits.max_forward_mps declares no maximum")
 
 
+def cross_slope_deg(text: str) -> float:
+    """``sim --cross-slope-deg``: a finite angle in degrees from 0 to the simulated ground's
+    declared maximum inclination (``WhillParams.ground_slope_rad``, 0.35 rad = 20 degrees)."""
+    hi = max_cross_slope_deg()
+    value = _float(text)
+    if value is None or not (math.isfinite(value) and 0.0 <= value <= hi):
+        raise argparse.ArgumentTypeError(
+            f"expected a cross-slope in degrees from 0 to {hi:.4g} (the simulated ground's "
+            f"steepest), got {text!r}"
+        )
+    return value
+
+
+def max_cross_slope_deg() -> float:
+    """``WhillParams.ground_slope_rad``'s declared maximum, in degrees."""
+    import dataclasses
+
+    from daemon.core.params import spec_of
+    from drivers.whill_sim.model import WhillParams
+
+    for f in dataclasses.fields(WhillParams):
+        spec = spec_of(f)
+        if f.name == "ground_slope_rad" and spec is not None and spec.hi is not None:
+            return math.degrees(spec.hi)
+    raise AssertionError("WhillParams.ground_slope_rad declares no maximum")
+
+
 def fault_spec(text: str) -> str:
     """A ``--fault NAME[/MESSAGE]@SECONDS[:DURATION]``, checked whole (name, message, times)."""
     from daemon.tools.sim.faultinject import parse_spec

@@ -11,6 +11,7 @@ why) or a summary that could not be written; 2 a usage or configuration error.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Any, TextIO
@@ -23,6 +24,9 @@ from daemon.tools.sim.expect import Expectations, judge
 from daemon.tools.sim.output import human_stream, list_faults, write_json
 from daemon.tools.sim.routes import RouteFollower, load_route_csv
 from daemon.tools.sim.simulation import SimResult, Simulation, make_route
+from daemon.tools.sim.stickscript import read_script_csv, scripted_joystick
+from drivers.whill_sim.model import WhillParams
+from drivers.whill_sim.stick import JoystickSource
 
 
 def _status_printer(quiet: bool, stream: TextIO) -> Any:
@@ -70,18 +74,47 @@ def _specs(specs: list[dict[str, Any]]) -> str:
     return ", ".join(f"{f['name']}@{f['t_s']:g}" for f in specs) or "none"
 
 
+SCRIPT_TAIL_S = 2.0
+"""``--stick-script`` without ``--duration``: the run ends this long after the script's last
+row (a script that ends at a neutral row has the chair at rest by then)."""
+
+
+def _stick(args: argparse.Namespace) -> tuple[JoystickSource, float | None]:
+    """The stick and the run's duration: ``--stick-script`` (not with ``--route-file``),
+    else the route follower of ``--route-file`` or ``--route``. ConfigError for a bad one."""
+    script = getattr(args, "stick_script", None)
+    if script is None:
+        points = load_route_csv(args.route_file) if args.route_file else make_route(args.route)
+        return RouteFollower(points), args.duration
+    if args.route_file:
+        raise ConfigError(["--stick-script and --route-file: give one (the stick or a route)"])
+    rows = read_script_csv(script, flag="--stick-script")
+    duration_s = args.duration if args.duration is not None else rows[-1][0] + SCRIPT_TAIL_S
+    return scripted_joystick(rows, args.stick_interp), duration_s
+
+
+def chair_params(args: argparse.Namespace) -> WhillParams:
+    """The simulated chair: the default WHILL, its ground tilted by ``--cross-slope-deg``
+    (the fall line to the right of the start heading, ``ground_downhill_azimuth_rad``'s
+    default)."""
+    slope_deg = float(getattr(args, "cross_slope_deg", 0.0) or 0.0)
+    return WhillParams(ground_slope_rad=math.radians(slope_deg))
+
+
 def build_simulation(args: argparse.Namespace, cfg: Config) -> Simulation:
     from daemon.runtime.recorder import open_sync_recorder
     from daemon.tools.sim.faultinject import hooks_from_specs
 
-    points = load_route_csv(args.route_file) if args.route_file else make_route(args.route)
+    joystick, duration_s = _stick(args)
+    whill = chair_params(args)
     hooks, specs = hooks_from_specs(args.fault)
     recorder = open_sync_recorder(Path(args.log)) if args.log else None
     sim = Simulation(
         cfg,
-        RouteFollower(points),
+        joystick,
+        whill=whill,
         seed=args.seed,
-        duration_s=args.duration,
+        duration_s=duration_s,
         realtime=args.realtime,
         recorder=recorder,
         hooks=hooks,
@@ -148,4 +181,12 @@ def main(args: argparse.Namespace) -> int:
     return int(status)
 
 
-__all__ = ["build_simulation", "exit_status", "expectations_of", "format_summary", "main"]
+__all__ = [
+    "SCRIPT_TAIL_S",
+    "build_simulation",
+    "chair_params",
+    "exit_status",
+    "expectations_of",
+    "format_summary",
+    "main",
+]

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import csv
 import dataclasses
 import logging
 import math
@@ -38,7 +37,6 @@ import signal
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import can
@@ -53,7 +51,8 @@ from daemon.tools.sim.expect import judge
 from daemon.tools.sim.faultinject import Action, hooks_from_specs
 from daemon.tools.sim.output import list_faults, write_json
 from daemon.tools.sim.responderfaults import FaultWatch, ResponderFaults, StopRules
-from daemon.tools.sim.routes import RouteFollower, ScriptedJoystick, spiral_route, viviani_route
+from daemon.tools.sim.routes import RouteFollower, spiral_route, viviani_route
+from daemon.tools.sim.stickscript import load_script_csv
 from drivers.can.bus import open_bus
 from drivers.can.busconfig import BusConfig
 from drivers.can.buserror import BusError, BusErrorKind, BusOpenError
@@ -375,39 +374,11 @@ class _Neutral:
         return NEUTRAL
 
 
-def load_script_csv(path: str | Path) -> ScriptedJoystick:
-    """A stick trace from CSV with the header ``t_s,forward,side`` (``,buttons`` optional).
-
-    ConfigError for an unreadable file, another header, or a row ScriptedJoystick refuses.
-    """
-    try:
-        with open(path, newline="", encoding="utf-8") as handle:
-            rows = list(csv.reader(handle))
-    except OSError as exc:
-        raise ConfigError([f"--script {path}: cannot read ({exc.strerror})"]) from None
-    header = [h.strip() for h in rows[0]] if rows else []
-    if header not in (["t_s", "forward", "side"], ["t_s", "forward", "side", "buttons"]):
-        raise ConfigError([f"--script {path}: expected the header t_s,forward,side[,buttons]"])
-    trace: list[list[float]] = []
-    for line_no, row in enumerate(rows[1:], start=2):
-        if not row or all(not cell.strip() for cell in row):
-            continue
-        if len(row) != len(header):
-            raise ConfigError([f"--script {path}:{line_no}: expected {len(header)} columns"])
-        try:
-            trace.append([float(cell) for cell in row])
-        except ValueError:
-            raise ConfigError([f"--script {path}:{line_no}: not a number"]) from None
-    try:
-        return ScriptedJoystick(trace)
-    except ValueError as exc:
-        raise ConfigError([f"--script {path}: {exc}"]) from None
-
-
 def make_joystick(args: argparse.Namespace) -> JoystickSource:
-    """``--script`` if given (it wins over ``--route``), else the ``--route`` follower."""
+    """``--script`` if given (it wins over ``--route``; ``--stick-interp`` between its rows),
+    else the ``--route`` follower."""
     if args.script:
-        return load_script_csv(args.script)
+        return load_script_csv(args.script, interp=getattr(args, "stick_interp", "linear"))
     if args.route == "viviani":
         return RouteFollower(viviani_route())
     if args.route == "spiral":
