@@ -330,7 +330,9 @@ def test_a_mid_drive_log_is_compared_from_its_re_establishment_point(
     assert 4.8 < r1 < 7.5
     compared = [t for t in res.tick_log if t.compared]
     assert compared[0].t_s > res.reestablished_s[0]
-    assert len(compared) > 600
+    # Heading hold runs whenever the chair drives assisted, so only the three stops after
+    # the warm-up are verifiable (about 4 s of the 15 s after the cut).
+    assert len(compared) > 350
     # The profile button at 1.2 s (before the cut) changed the profile; a fresh core starts in
     # the configured one, so identity after R needs the profile taken from the log.
     assert cfg.profiles.active == 1
@@ -343,10 +345,13 @@ def test_heading_hold_in_a_mid_drive_log_is_not_verifiable_and_really_differs(
     stops_log: Path, cfg: Config, tmp_path: Path
 ) -> None:
     res = replay(MAKER.cut(stops_log, tmp_path / "cut.blf", 2.0), cfg)
-    assert res.identical and len(res.reestablished_s) == 2
-    r1, r2 = res.reestablished_s
+    assert res.identical and len(res.reestablished_s) == 3  # one in each stop
+    r1, r2, r3 = res.reestablished_s
     held = [t for t in res.tick_log if r1 < t.t_s <= r2 and not t.compared]
-    assert len(held) > 200 and res.ticks_unverifiable == len(held)
+    # The curve after the second stop is held as well (the hold follows the stick).
+    curve_held = [t for t in res.tick_log if r2 < t.t_s <= r3 and not t.compared]
+    assert len(held) > 200 and len(curve_held) > 150
+    assert res.ticks_unverifiable == len(held) + len(curve_held)
 
     # The straight run after the first stop depends on the gyro bias and heading the daemon
     # learnt before the cut: the recomputed speeds really do differ there (counters agree).
@@ -359,8 +364,8 @@ def test_heading_hold_in_a_mid_drive_log_is_not_verifiable_and_really_differs(
     differ = sum(any(a[k] != b[k] for k in speeds) for a, b in pairs)
     assert differ > len(held) // 4
     assert all(a["Counter"] == b["Counter"] for a, b in pairs)
-    # After the second stop (the curve) everything is compared again.
-    assert any(t.compared and t.t_s > r2 + 1.0 for t in res.tick_log)
+    # After the last stop everything is compared again.
+    assert any(t.compared and t.t_s > r3 for t in res.tick_log)
 
 
 def test_service_like_jittered_logs_replay_in_full_and_from_mid_drive(
@@ -375,7 +380,7 @@ def test_service_like_jittered_logs_replay_in_full_and_from_mid_drive(
     cut = MAKER.cut(jittered, tmp_path / "jitcut.blf", t0 + 2.0)
     mid = replay(cut, cfg)
     assert mid.identical, mid.first_difference
-    assert mid.compared["AssistStatus"] > 50  # the status ticks follow the log's own jitter
+    assert mid.compared["AssistStatus"] > 30  # the status ticks follow the log's own jitter
 
 
 def test_a_log_never_at_rest_is_not_claimed_identical(
