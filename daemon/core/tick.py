@@ -73,6 +73,7 @@ __all__ = [
     "GRAVITY_MPS2",
     "REJECT_WINDOW_US",
     "TILT_FILTER_TAU_S",
+    "YAW_BOUNDING_LIMITS",
     "DaemonState",
     "Mode",
     "Reload",

@@ -30,7 +30,6 @@ from daemon.core.safety import (
 )
 from daemon.core.tick import TickOutput
 from daemon.core.vehicle import Vehicle
-from daemon.tools.evaluate import run as evaluate
 from daemon.tools.sim.routes import ScriptedJoystick
 from daemon.tools.sim.simulation import Simulation
 from drivers.whill_sim.model import MotorFault, Wheel, WhillParams
@@ -171,25 +170,30 @@ def test_hard_curves_and_reversals_raise_no_yaw_mismatch() -> None:
         assert d.summary["faults_detected"] == [], d.summary["faults_detected"]
 
 
-def _evaluation_job(overrides: tuple[str, ...]) -> evaluate.DriveJob:
-    """The evaluation's hardest drive for the yaw-rate check: the spiral's square corners at
-    v_m = 3.5 m/s (lifted limits), assisted, seed 2 (0.22 rad/s of gap without the torque
-    limit in the motor model, measured over the whole 60-drive grid). That was measured with
-    mu_r = 0.1, lambda_t = 1.1, whose sharper turns make the wheels lag the most; the drive is
-    pinned to them so the check stays this hard whatever the shipped preset."""
-    base = load_config()
-    overrides = ("controller.mu_r=0.1", "controller.lambda_t=1.1", *overrides)
-    routes = (("spiral", evaluate.make_route("spiral")),)
-    experiment = evaluate.Experiment(routes, (3.5,), (2,), None, overrides)
-    return next(j for j in experiment.jobs(base, None) if j.assist)
+# A spin on the spot reversed at once, with the envelope's angular limits lifted as the
+# evaluation lifts them (12 rad/s^2, 3 m/s^2 at the rims): the command asks the wheels for more
+# than the motors' torque gives (2 m/s^2 at the rim). A spin is the user's own command (the
+# controller's share is zero there), so the check is this hard whatever the controller does.
+SPIN_REVERSAL = ((0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (1.5, 0.0, 1.0), (3.0, 0.0, 1.0),
+                 (3.01, 0.0, -1.0), (5.0, 0.0, -1.0), (5.1, 0.0, 0.0))  # fmt: skip
+LIFTED_ANGULAR = (
+    "simulation.lift_limits=true",
+    "limits.max_angular_accel_radps2=12",
+    "limits.max_angular_jerk_radps3=200",
+)
 
 
-def test_the_torque_limit_keeps_the_hardest_evaluation_drive_clear() -> None:
-    clean = evaluate.run_drive(_evaluation_job(())).row
-    assert clean["finished"] and "YAW_RATE_MISMATCH" not in clean["faults"], clean["faults"]
+def _spin_reversal_faults(overrides: tuple[str, ...]) -> list[str]:
+    cfg = load_config(None, [*LIFTED_ANGULAR, *overrides], simulation=True)
+    result = Simulation(cfg, ScriptedJoystick(SPIN_REVERSAL), duration_s=7.0).run()
+    assert not result.limit_violations
+    return [f["code"] for f in result.faults_detected]
+
+
+def test_the_torque_limit_keeps_a_hard_spin_reversal_clear() -> None:
+    assert "YAW_RATE_MISMATCH" not in _spin_reversal_faults(())
     unlimited = ("monitor.motor_max_wheel_accel_radps2=200",)
-    naive = evaluate.run_drive(_evaluation_job(unlimited)).row
-    assert "YAW_RATE_MISMATCH" in naive["faults"], "the lag of a torque-limited wheel"
+    assert "YAW_RATE_MISMATCH" in _spin_reversal_faults(unlimited), "a torque-limited wheel lags"
 
 
 def _wheel_speeds_silent(sim: Simulation, t_us: int) -> None:

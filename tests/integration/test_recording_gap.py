@@ -521,14 +521,17 @@ def test_replay_reports_a_gap_and_compares_again_after_it(
     assert gap.span_s == pytest.approx(0.3)
     # Compared up to the gap; then not until the next point where the state is known again,
     # after the warm-up, in the next stop (10.8 s) and before the reload at 12.2 s, whose
-    # LogEvent counter is compared after the two LogEvents lost in the gap.
-    (r1,) = res.reestablished_s
-    assert t1_s + 3.0 <= r1 < 12.2
+    # LogEvent counter is compared after the two LogEvents lost in the gap. The curve from
+    # 13.0 s runs under heading hold (not verifiable from a point R); the last stop (15.8 s)
+    # is the next point.
+    r1, r2 = res.reestablished_s
+    assert t1_s + 3.0 <= r1 < 12.2 and r2 > 15.8
     assert all(t.compared for t in res.tick_log if t.t_s < t0_s)
     skipped = [t for t in res.tick_log if t0_s <= t.t_s <= r1]
     assert skipped and not any(t.compared for t in skipped)
     assert res.ticks_gap_affected == len(skipped)
-    assert all(t.compared for t in res.tick_log if t.t_s > r1 + 0.5)
+    assert all(t.compared for t in res.tick_log if r1 + 0.5 < t.t_s < 13.0)
+    assert all(t.compared for t in res.tick_log if t.t_s > r2 + 0.5)
     assert res.compared["LogEvent"] >= 3  # the start, the start-up clear, the reload after R
     assert res.ticks_compared + res.ticks_gap_affected + res.ticks_unverifiable == res.ticks
     text = res.summary()
@@ -546,14 +549,15 @@ def test_replay_reports_a_gap_and_compares_again_after_it(
 
 
 def test_a_difference_after_a_gap_says_so(stops: Path, cfg: Config, tmp_path: Path) -> None:
-    # A logged WheelCommand at 14 s (in the curve, compared again after the gap) replaced by
-    # its predecessor: a real difference, reported, with the gap before it named in its note.
+    # A logged WheelCommand at 12.9 s (at rest in the stop compared again after the gap)
+    # replaced by its predecessor (its alive counter one behind): a real difference, reported,
+    # with the gap before it named in its note.
     def tamper(src: Path, dst: Path) -> Path:
         prev: list[bytes] = []
 
         def keep(m: Any) -> Any:
             if m.arbitration_id == WHEEL and not m.is_rx:
-                if 14.0 <= m.timestamp < 14.01:
+                if 12.9 <= m.timestamp < 12.91:
                     m.data = bytearray(prev[-1])
                 prev.append(bytes(m.data))
             return m
@@ -561,7 +565,7 @@ def test_a_difference_after_a_gap_says_so(stops: Path, cfg: Config, tmp_path: Pa
         return MAKER.rewrite(src, dst, keep)  # type: ignore[no-any-return]
 
     plain = replay(tamper(stops, tmp_path / "plain.blf"), cfg).first_difference
-    assert plain is not None and plain.t_s == pytest.approx(14.0, abs=0.011)
+    assert plain is not None and plain.t_s == pytest.approx(12.9, abs=0.011)
     assert "recording gap" not in plain.note
     gapped = _with_gap(stops, tmp_path / "gap.blf", 6.05, 6.35)
     d = replay(tamper(gapped, tmp_path / "tampered.blf"), cfg).first_difference
