@@ -519,11 +519,12 @@ def controller_step(
     """One control tick: stick -> user-only command, controller u_c, blended target.
 
     ``forward``/``side``: stick deflections (Forward +1 full forward, Side +1 full right),
-    clamped to [-1, 1]; ``speed_mps``: measured speed v_v(t-1); ``yaw_rad``: estimated heading
-    psi(t); ``assist``: the controller is engaged (False: the user-only command exactly);
-    ``dt_s``: the time since the previous tick, which heading hold integrates over (negative
-    counts as 0; the caller bounds a late tick's step, the tick by ``limits.max_step_s``, as
-    the gate does). ``heading_trusted``: the heading comes from a
+    clamped to [-1, 1]; ``speed_mps``: measured speed v_v(t-1); ``yaw_rad``: the heading psi(t)
+    heading hold measures (the tick passes the gyro's own integral, ``Drive.hold_heading_rad``:
+    only its changes since a reset matter); ``assist``: the controller is engaged (False: the
+    user-only command exactly); ``dt_s``: the time since the previous tick, which heading hold
+    integrates over (negative counts as 0; the caller bounds a late tick's step, the tick by
+    ``limits.max_step_s``, as the gate does). ``heading_trusted``: the heading comes from a
     trusted gyro; without one heading hold has no heading to hold, and a configuration with
     ``heading_hold`` on leaves the yaw channel to the user (docs/controller.md).
     ``yaw_limited_radps``: the previous tick's gated yaw rate if the envelope clipped it by a
@@ -597,20 +598,17 @@ def _step(
 
     user = user_only_command(f, s, cfg)
     phi = stick_angle_rad(f, s)
-    n_eff = 1.0 + (params.n - 1.0) * (1.0 - spin_weight(phi, cfg))
     if not assist:
-        n_eff = 1.0
+        return _output(user, user, STOP, phi=phi, dpsi=phi, n_eff=1.0, psi_ref=None)
+    n_eff = 1.0 + (params.n - 1.0) * (1.0 - spin_weight(phi, cfg))
     # The heading is held only while the controller has a share (n_eff > 1) and a trusted
     # heading to hold; everywhere else the reference is reset (None).
-    hold = cfg.heading_hold and heading_trusted and n_eff > 1.0
-    if hold:
+    if cfg.heading_hold and heading_trusted and n_eff > 1.0:
         dpsi, psi_ref = _heading_difference(
             user, yaw_rad, state, cfg, hold_dt_s=hold_dt_s, yaw_limited_radps=yaw_limited_radps
         )
     else:
         dpsi, psi_ref = (0.0 if cfg.heading_hold else phi), None
-    if not assist:
-        return _output(user, user, STOP, phi=phi, dpsi=phi, n_eff=1.0, psi_ref=None)
 
     zeta = smoothed_projection_angle(dpsi, params, cfg.zeta_linear_zone_rad)
     speed_mag_mps = abs(user.v_mps)
