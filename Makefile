@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test lint typecheck check docs
+.PHONY: setup demo test lint typecheck check docs figures
 
 $(BIN)/wheelassist: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -42,3 +42,8 @@ check: setup lint typecheck
 # config/default.yaml): runs the fault-injection matrix and the short soak, minutes.
 docs: setup
 	$(BIN)/python -m daemon.tools.docs
+
+# The figures of docs/remark1.md (the controller's functions per preset) into docs/img; they
+# need matplotlib (the plots extra, in the dev venv). Seconds.
+figures: setup
+	$(BIN)/wheelassist figures --out docs/img

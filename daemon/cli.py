@@ -84,6 +84,7 @@ _cmd_replay = _lazy("daemon.tools.replay.cli")
 _cmd_evaluate = _lazy("daemon.tools.evaluate.run")
 _cmd_bench = _lazy("daemon.tools.bench.cli")
 _cmd_status = _lazy("daemon.runtime.statusclient")
+_cmd_figures = _lazy("daemon.tools.docs.figures")
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -402,6 +403,27 @@ def _add_bench(add_parser: AddParser) -> None:
     p.set_defaults(handler=_cmd_bench, finish=note_missing_plots)
 
 
+def _add_figures(add_parser: AddParser) -> None:
+    p = add_parser(
+        "figures", help="plot the controller's functions per preset (docs/remark1.md's figures)"
+    )
+    p.add_argument(
+        "--out",
+        type=ca.output_dir,
+        metavar="DIR",
+        default="docs/img",
+        help="write the PNGs here, created if missing (default: docs/img)",
+    )
+
+    def plots_available(args: argparse.Namespace) -> None:
+        """The figures are matplotlib's: refused now, with the pip command, not a traceback."""
+        problem = ca.extra_problem(ca.PLOTS)
+        if problem is not None:
+            p.error(problem)
+
+    p.set_defaults(handler=_cmd_figures, finish=plots_available)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wheelassist",
@@ -421,6 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_replay(sub.add_parser)
     _add_evaluate(sub.add_parser)
     _add_bench(sub.add_parser)
+    _add_figures(sub.add_parser)
     return parser
 
 
