@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from daemon.core.controller import (
+    CONFIGS,
     HALF_PI,
     PRESETS,
     ControllerParams,
@@ -35,9 +36,6 @@ from daemon.core.controller import (
     projection_angle,
     rolling_rate,
     smoothed_projection_angle,
-)
-from daemon.core.controller import (
-    preset as preset_pair,
 )
 from daemon.exitcodes import ExitCode
 
@@ -48,10 +46,11 @@ PAPER_V_M_MPS = (1.0, 2.0, 2.5, 3.0, 3.5)
 """The paper's maximum velocity allowances v_m, as printed (m/s)."""
 
 CHAIR_SPEEDS_MPS = (0.5, 1.2, 1.6)
-"""The chair speeds v_v(t-1) of the u_v,c figure: below every v_c, and above DEFAULT's."""
+"""The chair speeds v_v(t-1) of the u_v,c figure: 0.5 m/s below every preset's v_c, 1.2 and
+1.6 m/s above the default's (1.03 m/s)."""
 
-USER_SPEED_MPS = 6.0 / 3.6
-"""u_v,u of the u_v,c figure: full forward on a WHILL Model C (6 km/h)."""
+USER_SPEED_MPS = CONFIGS["default"].v_max_mps
+"""u_v,u of the u_v,c figure: full forward with the default configuration (6 km/h, WHILL)."""
 
 REMARK1_ANGLE_RAD = math.radians(60.0)
 REMARK1_MIN_DROP = 0.15
@@ -143,7 +142,7 @@ def plot_incircle_radius(plt: Any, path: Path) -> None:
 
 def plot_projection_angle(plt: Any, path: Path) -> None:
     """zeta(dpsi), signed (erratum E2), and the default configuration's linear zone."""
-    cfg = preset_pair("default")[1]
+    cfg = CONFIGS["default"]
     params = PRESETS["default"]
     zone = cfg.zeta_linear_zone_rad
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
