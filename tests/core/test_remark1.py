@@ -153,9 +153,11 @@ def test_blended_speed_never_exceeds_the_users_when_lambda_t_covers_1_plus_mu_r(
     convex combination, so the assisted speed is at most what the user asks for."""
     p = ControllerParams(mu_r=mu_r, lambda_t=min(1000.0, 1.0 + mu_r + extra))
     v_c, _ = assistive_command(u_vu, phi, phi, v_prev, p)
-    assert 0.0 <= v_c <= u_vu * (1.0 + 1e-12)
+    # Rounding only: at lambda_t = 1 + mu_r exactly, (1 + R_v / R_i) / lambda_t is 1 to an ulp.
+    ceiling = u_vu * (1.0 + 1e-12)
+    assert 0.0 <= v_c <= ceiling
     v, _ = blend((u_vu, 0.0), (v_c, 0.0), n)
-    assert min(u_vu, v_c) <= v <= u_vu
+    assert min(u_vu, v_c) <= v <= ceiling
 
 
 def test_lambda_t_below_1_plus_mu_r_lets_the_controller_ask_for_more() -> None:
@@ -174,7 +176,7 @@ def test_above_v_c_the_controller_slows_as_the_chair_speeds_up(
     p = KEPT
     lo, hi = sorted((v_a, v_b))
     assert speed_at(phi, p, u_vu=u_vu, v_prev=hi) <= speed_at(phi, p, u_vu=u_vu, v_prev=lo)
-    if hi > p.v_c:
+    if hi > p.v_c + 1e-6:  # clearly above: exp(-(hi - v_c)/T) is then below 1 in floats
         factor = math.exp(-(hi - p.v_c) / p.T)
         assert rolling_rate(u_vu, hi, p) == pytest.approx(u_vu * factor / p.lambda_t)
         v, _ = blend((u_vu, 0.0), assistive_command(u_vu, phi, phi, hi, p), p.n)
