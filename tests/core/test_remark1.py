@@ -42,7 +42,9 @@ HALF_PI = math.pi / 2.0
 
 ANGLE = st.floats(-HALF_PI, HALF_PI, allow_nan=False)
 SPEED = st.floats(0.0, 3.0, allow_nan=False)
-USER_SPEED = st.floats(0.0, 3.5, allow_nan=False)
+USER_SPEED = st.just(0.0) | st.floats(1e-6, 3.5)
+"""u_v,u [m/s]: zero or a speed (the stick's step is 0.0167 m/s), never a subnormal, whose
+rounding steps are the whole value and so say nothing about the law."""
 
 
 def _declared_range(name: str) -> tuple[float, float]:
