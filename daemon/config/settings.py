@@ -33,6 +33,7 @@ from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
+from daemon.config.controllerrules import controller_problems
 from daemon.config.loader import (
     ConfigError,
     apply_overrides,
@@ -172,6 +173,7 @@ def _build_controller(data: Any, problems: list[str]) -> ControllerSection | Non
 
 def _cross_checks(cfg: Config) -> list[str]:
     problems = [f"limits: {p}" for p in check_consistency(cfg.limits)]
+    problems.extend(controller_problems(cfg.controller.params, cfg.controller.config))
     levels = len(cfg.profiles.levels)
     if levels > 16:
         problems.append(f"profiles.levels: {levels} profiles, at most 16 (Profile is a uint4)")

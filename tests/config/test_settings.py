@@ -39,9 +39,9 @@ def test_override_on_top_of_preset() -> None:
     cfg = load_config(DEFAULT_CONFIG_PATH, ["controller.preset=paper", "controller.mu_r=0.2"])
     assert cfg.controller.params.mu_r == 0.2
     assert cfg.controller.params.lambda_t == PAPER.lambda_t
-    cfg = load_config(DEFAULT_CONFIG_PATH, ["controller.n=3", "controller.heading_hold=false"])
+    cfg = load_config(DEFAULT_CONFIG_PATH, ["controller.n=3", "controller.hold_gain=0.1"])
     assert cfg.controller.params.n == 3.0 and cfg.controller.params.lambda_t == DEFAULT.lambda_t
-    assert cfg.controller.config.heading_hold is False
+    assert cfg.controller.config.hold_gain == 0.1 and cfg.controller.config.heading_hold
 
 
 @pytest.mark.parametrize(
