@@ -46,8 +46,12 @@ class Watched:
         return s
 
 
-def _drive(name: str, route: Route, v_m_mps: float, seed: int = 1) -> tuple[SimResult, Watched]:
+def _drive(
+    name: str, route: Route, v_m_mps: float, seed: int = 1, *, assist: bool = True
+) -> tuple[SimResult, Watched]:
     overrides = [f"controller.v_m={v_m_mps:.6g}", f"controller.v_max_mps={v_m_mps:.6g}"]
+    if not assist:
+        overrides.append("controller.n=1")
     cfg = load_config(None, overrides, simulation=True)
     params = driver_params(PROFILES[name], v_m_mps)
     watched = Watched(HumanDriver(route, params, np.random.default_rng([seed, 0x5EED])))
@@ -75,13 +79,15 @@ def _corners_m(route: Route) -> np.ndarray:
 
 
 def test_a_novice_lets_go_at_square_corners_not_on_a_straight() -> None:
+    """The driver's own habit, so the user alone drives (n = 1): where the controller's
+    steering moves the let-gos is the evaluation's question, not the driver model's."""
     novice = PROFILES["novice"].params
     line = np.column_stack((np.linspace(0.0, 40.0, 401), np.zeros(401)))
-    result, watched = _drive("novice", line, TOP_V_M_MPS)
+    result, watched = _drive("novice", line, TOP_V_M_MPS, assist=False)
     assert result.finished and watched.driver.trouble_releases == 0
 
     route = spiral_route()
-    result, watched = _drive("novice", route, TOP_V_M_MPS)
+    result, watched = _drive("novice", route, TOP_V_M_MPS, assist=False)
     assert result.finished
     rows = np.array(watched.rows)
     t, radius, count, progress = rows[:, 0], rows[:, 1], rows[:, 2], rows[:, 3]
