@@ -16,15 +16,15 @@ vehicle:
   motor_time_constant_s: 0.1  # first-order time constant of the wheel motors; [0.005, 1] s
 
 controller:
-  preset: "default"  # paper | default: the base parameter set
+  preset: "default"  # paper | default | remark1: the base parameter set
   assist_at_start: true  # assistance engaged at power-up (button bit 0 toggles)
   # The paper's parameters (daemon.core.controller.ControllerParams),
   # shown with the default preset's values; uncomment to override:
   # R_v: 0.133  # virtual wheel radius R_v; [0.01, 1] m
-  # mu_r: 1.0  # scaler of the minimum incircle radius R_v/mu_r; [0.001, 10]
+  # mu_r: 0.05  # scaler of the minimum incircle radius R_v/mu_r; [0.001, 10]
   # sigma: 0.38  # critical velocity ratio, v_c = v_m (1 - sigma); [0, 1]
   # T: 2.0  # speed scale of lambda_s's decay above v_c; [0.01, 100] m/s
-  # lambda_t: 2.0  # divisor of lambda_s in delta = lambda_s/lambda_t; [0.5, 1000]
+  # lambda_t: 1.05  # divisor of lambda_s in delta = lambda_s/lambda_t; [0.5, 1000]
   # v_m: 1.666667  # maximum velocity allowance v_m; [0.1, 10] m/s
   # n: 2.0  # reliance on the controller (1 = user alone); [1, 25.5]
   # v_max_mps: 1.666667  # user-only forward speed at Forward = +1 (WHILL: 6 km/h); [0.1, 4] m/s
@@ -32,7 +32,7 @@ controller:
   # omega_max_radps: 1.5  # user-only yaw rate at |Side| = 1; [0.1, 3] rad/s
   # stick_deadband: 0.08  # radial stick deadband: hypot(Forward, Side) <= this is neutral (controlled stop); [0, 0.5]
   # heading_hold: true  # hold the heading the stick asks for (psi_ref integrates the user's yaw rate); off in the paper preset
-  # hold_gain: 0.15  # the heading loop's gain before the paper's zeta: dpsi = hold_gain * error (1 = the error as is); [0.01, 1]
+  # hold_gain: 1.5  # the heading loop's gain before the paper's zeta: dpsi = hold_gain * error (1 = the error as is); [0.01, 5]
   # hold_max_error_rad: 0.35  # largest heading error heading hold corrects; the reference is dragged beyond it; [0, 1.5708] rad
   # zeta_linear_zone_rad: 0.05  # |dpsi| below this uses the chord of zeta (no infinite slope); 0 = paper exactly; [0, 0.5] rad
   # spin_blend_start_rad: 1.309  # stick angle from which the blend fades to the user alone (spin on the spot); [0.5, 1.5] rad

@@ -9,7 +9,7 @@ through but under which the assistance does what the user did not ask for.
 - **Without heading hold, the stick angle itself reaches zeta.** With ``heading_hold: false``
   the controller sees dpsi = phi (the paper's psi_ref = psi + phi), and alpha_s =
   tan(zeta)/R_i (Eq:Alphageodesicarclength) turns a gentle stick into a fast turn once R_i is
-  small (mu_r large): with the default preset's mu_r = 1, a 2-degree stick would turn the chair
+  small (mu_r large): with the remark1 preset's mu_r = 1, a 2-degree stick would turn the chair
   at over ten times the stick's own yaw rate. The rule measures that gain with the controller
   step itself, at the worst case the configuration allows (the controller alone, n at its
   ceiling; full forward at v_max, the chair at that speed), and refuses more than
@@ -74,6 +74,6 @@ def controller_problems(params: ControllerParams, cfg: ControllerConfig) -> list
                 f"zeta; with controller.mu_r = {params.mu_r:g} a 2-degree stick would turn the "
                 f"chair at {gain:.1f} times the stick's own yaw rate (at most "
                 f"{MAX_GENTLE_STEER_GAIN:g}): keep heading_hold on, or lower controller.mu_r "
-                "(the paper preset has 0.1; docs/remark1.md)"
+                "(the default preset has 0.05, the paper preset 0.1; docs/remark1.md)"
             )
     return problems

@@ -381,7 +381,7 @@ def default_yaml() -> str:
         if name == "controller":
             sec = cfg.controller
             lines.append("controller:")
-            lines.append('  preset: "default"  # paper | default: the base parameter set')
+            lines.append('  preset: "default"  # paper | default | remark1: the base parameter set')
             lines.append(
                 "  assist_at_start: true  # assistance engaged at power-up (button bit 0 toggles)"
             )

@@ -15,7 +15,8 @@ Two layers, both pure (no clock, no I/O, no module-level mutable state; the memo
    blend. It returns the blended target *before* the safety gate (``daemon.core.safety``), which
    enforces the hard envelope (choice 3) and ramps every stop; it never raises.
 
-Presets: ``PAPER`` (the paper's numbers) and ``DEFAULT`` (a WHILL-class chair in SI units).
+Presets: ``PAPER`` (the paper's numbers), ``DEFAULT`` (a WHILL-class chair in SI units) and
+``REMARK1`` (DEFAULT with the reading of mu_r that keeps the paper's Remark 1; docs/remark1.md).
 Units: SI everywhere; stick deflections in [-1, 1]. The errata, the presets' choices and the
 controller-layer choices (heading hold, the linear zone of zeta, spin on the spot, reverse) are
 specified in docs/controller.md.
@@ -76,7 +77,7 @@ class ControllerParams:
 
     R_v: float = param(0.133, unit="m", lo=0.01, hi=1.0, doc="virtual wheel radius R_v")
     mu_r: float = param(
-        1.0, unit="1", lo=0.001, hi=10.0, doc="scaler of the minimum incircle radius R_v/mu_r"
+        0.05, unit="1", lo=0.001, hi=10.0, doc="scaler of the minimum incircle radius R_v/mu_r"
     )
     sigma: float = param(
         0.38, unit="1", lo=0.0, hi=1.0, doc="critical velocity ratio, v_c = v_m (1 - sigma)"
@@ -85,7 +86,7 @@ class ControllerParams:
         2.0, unit="m/s", lo=0.01, hi=100.0, doc="speed scale of lambda_s's decay above v_c"
     )
     lambda_t: float = param(
-        2.0, unit="1", lo=0.5, hi=1000.0, doc="divisor of lambda_s in delta = lambda_s/lambda_t"
+        1.05, unit="1", lo=0.5, hi=1000.0, doc="divisor of lambda_s in delta = lambda_s/lambda_t"
     )
     v_m: float = param(6.0 / 3.6, unit="m/s", lo=0.1, hi=10.0, doc="maximum velocity allowance v_m")
     n: float = param(
@@ -105,9 +106,15 @@ PAPER = ControllerParams(R_v=0.133, mu_r=0.1, sigma=0.38, T=2.0, lambda_t=25.0, 
 """The paper's numbers (mu_r, v_m and n are not fixed by the paper: see docs/controller.md)."""
 
 DEFAULT = ControllerParams()
-"""SI-meaningful assistance for a WHILL-class chair (reasoning in docs/controller.md)."""
+"""SI-meaningful assistance for a WHILL-class chair (reasoning in docs/controller.md): the
+evaluated better of the two readings of mu_r (docs/remark1.md)."""
 
-PRESETS: dict[str, ControllerParams] = {"paper": PAPER, "default": DEFAULT}
+REMARK1 = ControllerParams(mu_r=1.0, lambda_t=2.0)
+"""DEFAULT with the reading of mu_r under which the paper's Remark 1 holds (R_v/mu_r small:
+a 60-degree stick lowers u_v,c by 16 %), lambda_t = 1 + mu_r (docs/remark1.md). Not the
+default: the evaluation found its paths worse than the user's own (docs/evaluation.md)."""
+
+PRESETS: dict[str, ControllerParams] = {"paper": PAPER, "default": DEFAULT, "remark1": REMARK1}
 
 
 def with_reliance(params: ControllerParams, n: float) -> ControllerParams:
@@ -324,10 +331,10 @@ class ControllerConfig:
         "off in the paper preset",
     )
     hold_gain: float = param(
-        0.15,
+        1.5,
         unit="1",
         lo=0.01,
-        hi=1.0,
+        hi=5.0,
         doc="the heading loop's gain before the paper's zeta: dpsi = hold_gain * error "
         "(1 = the error as is)",
     )
@@ -359,13 +366,20 @@ class ControllerConfig:
 
 DEFAULT_CONFIG = ControllerConfig()
 PAPER_CONFIG = ControllerConfig(heading_hold=False, zeta_linear_zone_rad=0.0)
+REMARK1_CONFIG = ControllerConfig(hold_gain=0.15)
+"""With mu_r = 1, R_i = R_v straight ahead makes the heading loop 20 times stiffer than with
+mu_r = 0.05; hold_gain = 0.15 keeps it from ringing on a 0.3 s motor (docs/controller.md)."""
 
-
-CONFIGS: dict[str, ControllerConfig] = {"paper": PAPER_CONFIG, "default": DEFAULT_CONFIG}
+CONFIGS: dict[str, ControllerConfig] = {
+    "paper": PAPER_CONFIG,
+    "default": DEFAULT_CONFIG,
+    "remark1": REMARK1_CONFIG,
+}
 
 
 def preset(name: str) -> tuple[ControllerParams, ControllerConfig]:
-    """The (params, config) pair of a named preset: ``"paper"`` or ``"default"`` (KeyError else)."""
+    """The (params, config) pair of a named preset: ``"paper"``, ``"default"`` or ``"remark1"``
+    (KeyError else)."""
     return PRESETS[name], CONFIGS[name]
 
 
@@ -576,7 +590,9 @@ def _heading_difference(
     the paper's psi_ref = psi + phi)."""
     advance_rad = hold_rate_radps(user.omega_radps, yaw_limited_radps) * hold_dt_s
     psi_ref, err = hold_reference(state.psi_ref_rad, yaw_rad, advance_rad, cfg.hold_max_error_rad)
-    return cfg.hold_gain * err, psi_ref
+    # The paper's domain of dpsi (the named functions clamp to it as well): a hold gain above 1
+    # may scale the leashed error past it.
+    return _clamp(cfg.hold_gain * err, -HALF_PI, HALF_PI), psi_ref
 
 
 def _step(

@@ -15,6 +15,8 @@ from daemon.core.controller import (
     DEFAULT_CONFIG,
     PAPER,
     PAPER_CONFIG,
+    REMARK1,
+    REMARK1_CONFIG,
     ControllerParams,
     ControllerState,
     controller_step,
@@ -30,6 +32,7 @@ def _problems(overrides: list[str]) -> list[str]:
 def test_the_shipped_presets_pass_both_rules() -> None:
     assert load_config(None, []).controller.params == DEFAULT
     assert load_config(None, ["controller.preset=paper"]).controller.params == PAPER
+    assert load_config(None, ["controller.preset=remark1"]).controller.params == REMARK1
 
 
 @pytest.mark.parametrize(
@@ -41,7 +44,7 @@ def test_lambda_t_of_exactly_one_plus_mu_r_or_more_is_accepted(mu_r: str, lambda
 
 
 def test_lambda_t_below_one_plus_mu_r_is_refused_by_name() -> None:
-    problems = _problems(["controller.lambda_t=1.5"])
+    problems = _problems(["controller.mu_r=1", "controller.lambda_t=1.5"])
     assert len(problems) == 1
     assert problems[0].startswith("controller.lambda_t (1.5) must be at least 1 + controller.mu_r")
     assert "(2)" in problems[0] and "constraint (iii)" in problems[0]
@@ -58,29 +61,27 @@ def test_below_the_floor_the_controller_really_outruns_the_stick() -> None:
         assert (out.command.v_mps > out.user.v_mps + 1e-12) is faster
 
 
-def test_heading_hold_off_with_the_default_mu_r_is_refused_with_the_gain() -> None:
-    problems = _problems(["controller.heading_hold=false"])
+def test_heading_hold_off_with_the_remark1_mu_r_is_refused_with_the_gain() -> None:
+    problems = _problems(["controller.preset=remark1", "controller.heading_hold=false"])
     assert len(problems) == 1
     assert problems[0].startswith("controller.heading_hold: false feeds the stick angle itself")
     assert "controller.mu_r = 1" in problems[0] and "keep heading_hold on" in problems[0]
 
 
 def test_heading_hold_off_is_accepted_where_the_stick_is_not_amplified() -> None:
-    cfg = load_config(
-        None, ["controller.heading_hold=false", "controller.mu_r=0.05", "controller.lambda_t=1.05"]
-    )
-    assert cfg.controller.config.heading_hold is False
+    cfg = load_config(None, ["controller.heading_hold=false"])
+    assert cfg.controller.config.heading_hold is False and cfg.controller.params == DEFAULT
     assert load_config(None, ["controller.preset=paper"]).controller.config.heading_hold is False
 
 
 def test_the_gain_is_the_controller_steps_own() -> None:
-    """The rule's figure is what the step commands: the default preset without heading hold
-    amplifies a gentle stick over ten times (the trap the rule closes); the paper preset and
-    the old mu_r = 0.05 stay within the bound; with heading hold on the question does not
-    arise (the rule is not applied) and the first hold tick adds nothing to the stick."""
-    no_hold = dataclasses.replace(DEFAULT_CONFIG, heading_hold=False)
-    assert gentle_steer_gain(DEFAULT, no_hold) > 10.0
+    """The rule's figure is what the step commands: the remark1 preset (mu_r = 1) without
+    heading hold amplifies a gentle stick over ten times (the trap the rule closes); the paper
+    preset and the default (mu_r = 0.05) stay within the bound; with heading hold on the
+    question does not arise (the rule is not applied) and the first hold tick adds nothing to
+    the stick."""
+    assert gentle_steer_gain(REMARK1, dataclasses.replace(REMARK1_CONFIG, heading_hold=False)) > 10
     assert gentle_steer_gain(PAPER, PAPER_CONFIG) < 0.5
-    old = ControllerParams(mu_r=0.05, lambda_t=1.05)
-    assert 1.0 < gentle_steer_gain(old, no_hold) <= MAX_GENTLE_STEER_GAIN
-    assert math.isfinite(gentle_steer_gain(DEFAULT, DEFAULT_CONFIG))
+    no_hold = dataclasses.replace(DEFAULT_CONFIG, heading_hold=False)
+    assert 1.0 < gentle_steer_gain(DEFAULT, no_hold) <= MAX_GENTLE_STEER_GAIN
+    assert math.isfinite(gentle_steer_gain(REMARK1, REMARK1_CONFIG))

@@ -22,6 +22,8 @@ from daemon.core.controller import (
     PAPER,
     PAPER_CONFIG,
     PRESETS,
+    REMARK1,
+    REMARK1_CONFIG,
     ControllerConfig,
     ControllerOutput,
     ControllerParams,
@@ -349,7 +351,10 @@ def test_config_construction_refuses_out_of_range() -> None:
 
 
 def test_presets() -> None:
-    assert PRESETS == {"paper": PAPER, "default": DEFAULT}
+    assert PRESETS == {"paper": PAPER, "default": DEFAULT, "remark1": REMARK1}
+    # REMARK1 is DEFAULT with the other reading of mu_r (and the hold gain that reading needs).
+    assert dataclasses.replace(REMARK1, mu_r=DEFAULT.mu_r, lambda_t=DEFAULT.lambda_t) == DEFAULT
+    assert dataclasses.replace(REMARK1_CONFIG, hold_gain=DEFAULT_CONFIG.hold_gain) == DEFAULT_CONFIG
     assert (PAPER.R_v, PAPER.sigma, PAPER.T, PAPER.lambda_t) == (0.133, 0.38, 2.0, 25.0)
     assert DEFAULT.v_m == DEFAULT_CONFIG.v_max_mps  # v_m is the forward speed limit
     assert DEFAULT_CONFIG.v_max_mps == pytest.approx(6 / 3.6)
@@ -359,6 +364,7 @@ def test_presets() -> None:
     assert PAPER_CONFIG.zeta_linear_zone_rad == 0.0
     assert preset("paper") == (PAPER, PAPER_CONFIG)
     assert preset("default") == (DEFAULT, DEFAULT_CONFIG)
+    assert preset("remark1") == (REMARK1, REMARK1_CONFIG)
     assert set(CONFIGS) == set(PRESETS)
 
 
@@ -782,20 +788,23 @@ def test_fault_even_with_assist_off() -> None:
     assert step(1.0, 0.0, yaw=math.nan, assist=False).fault
 
 
-def test_default_keeps_remark_1() -> None:
+def test_the_remark1_preset_keeps_remark_1_and_default_does_not() -> None:
     """Remark 1: a larger stick angle gives a larger R_i and so a lower controller speed.
-    DEFAULT's u_v,c at a 60-degree stick is at least 15 % below its value straight ahead
-    (same u'_v,u and v_prev), by EQ:HeightQCO written out here (R_v/mu_r + R_v s/(1+s))."""
+    The ``remark1`` preset's u_v,c at a 60-degree stick is at least 15 % below its value
+    straight ahead (same u'_v,u and v_prev), by EQ:HeightQCO written out here
+    (R_v/mu_r + R_v s/(1+s)); DEFAULT, the evaluated better reading (docs/remark1.md), lowers
+    it by about 0.1 % only."""
     u_vu, v_prev = 1.0, 0.5
-    delta = u_vu / DEFAULT.lambda_t  # v_prev < v_c
-    R_i = [
-        DEFAULT.R_v / DEFAULT.mu_r + DEFAULT.R_v * s / (1 + s) for s in (0.0, math.sin(math.pi / 3))
-    ]
-    by_hand = [delta * (1 + DEFAULT.R_v / r) for r in R_i]
-    got = [assistive_command(u_vu, phi, 0.0, v_prev, DEFAULT)[0] for phi in (0.0, math.pi / 3)]
-    assert got == pytest.approx(by_hand, rel=1e-12)
-    assert got[1] <= 0.85 * got[0]
-    # Straight ahead below v_c the controller's speed is the user's (lambda_t = 1 + mu_r).
-    assert got[0] == pytest.approx(u_vu, rel=1e-12)
+    got = {}
+    for name, p in (("remark1", REMARK1), ("default", DEFAULT)):
+        delta = u_vu / p.lambda_t  # v_prev < v_c
+        R_i = [p.R_v / p.mu_r + p.R_v * s / (1 + s) for s in (0.0, math.sin(math.pi / 3))]
+        by_hand = [delta * (1 + p.R_v / r) for r in R_i]
+        got[name] = [assistive_command(u_vu, phi, 0.0, v_prev, p)[0] for phi in (0.0, math.pi / 3)]
+        assert got[name] == pytest.approx(by_hand, rel=1e-12)
+        # Straight ahead below v_c the controller's speed is the user's (lambda_t = 1 + mu_r).
+        assert got[name][0] == pytest.approx(u_vu, rel=1e-12)
+    assert got["remark1"][1] <= 0.85 * got["remark1"][0]
+    assert 0.995 * got["default"][0] < got["default"][1] < got["default"][0]
     # The paper preset keeps the paper's numbers and the paper's law.
     assert PAPER == REF and not PAPER_CONFIG.heading_hold

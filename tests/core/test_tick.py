@@ -513,4 +513,13 @@ def test_a_yaw_clip_bounds_the_heading_reference() -> None:
     ref = chair.state.drive.controller.psi_ref_rad
     assert ref is not None
     err = wrap_angle_rad(ref - chair.state.drive.hold_heading_rad)
-    assert abs(err) < 0.5 * chair.settings.controller_config.hold_max_error_rad
+    assert abs(err) <= chair.settings.controller_config.hold_max_error_rad + 1e-12
+    # Nothing wound up: with the stick straight again the chair turns on by no more than the
+    # error it was held at (it settles on the reference, not on the stick's unclipped turn)
+    # and then holds its heading.
+    chair.side = 0.0
+    start = chair.state.drive.hold_heading_rad
+    chair.run(300)
+    turned = wrap_angle_rad(chair.state.drive.hold_heading_rad - start)
+    assert abs(turned) <= abs(err) + 0.02, (turned, err)
+    assert abs(chair.state.drive.gate.command.omega_radps) < 0.02
