@@ -148,7 +148,7 @@ def test_a_changed_controller_parameter_fails_at_the_first_deflection(
     route_logs: dict[str, Path],
 ) -> None:
     path = route_logs["blf"]
-    what_if = load_config(None, ["controller.mu_r=0.2"])
+    what_if = load_config(None, ["controller.mu_r=0.04"])  # lambda_t 1.05 >= 1 + mu_r
     res = replay(path, what_if)
     d = res.first_difference
     assert d is not None and not res.identical
